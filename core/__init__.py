@@ -1,0 +1,1 @@
+"""CoachLab core: simulation, control and learning; never imports server."""

@@ -1,0 +1,1 @@
+"""CoachLab web backend (FastAPI)."""
