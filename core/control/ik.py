@@ -1,0 +1,154 @@
+"""Differential inverse kinematics for the tool tip: damped least squares.
+
+The solver owns a scratch MjData so evaluating the target configuration never
+disturbs the simulated state. It iterates the IK target q̄ itself (not the measured
+q), so gravity droop or contact deflection of the real arm does not leak into q̄.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def orientation_error(R: FloatArray, R_des: FloatArray) -> FloatArray:
+    """Small-angle rotation vector taking R to R_des (world frame)."""
+    return np.asarray(
+        0.5 * (np.cross(R[:, 0], R_des[:, 0]) + np.cross(R[:, 1], R_des[:, 1])
+               + np.cross(R[:, 2], R_des[:, 2]))
+    )
+
+
+@numba.njit(cache=True)
+def _dls_kernel(
+    jacp: FloatArray,
+    jacr: FloatArray,
+    x: FloatArray,
+    R: FloatArray,
+    x_des: FloatArray,
+    R_des: FloatArray,
+    q: FloatArray,
+    dof0: int,
+    weight: float,
+    damping2: float,
+    max_step: float,
+    q_out: FloatArray,
+) -> float:
+    """One damped-least-squares step dq = Jᵀ(JJᵀ + λ²I)⁻¹ err, clamped; returns |pos err|.
+
+    Compiled because numpy's per-call overhead on 6x6 problems costs more than the
+    arithmetic; `orientation_error` is the readable form of the rotation part.
+    """
+    n = q.shape[0]
+    err = np.empty(6)
+    for i in range(3):
+        err[i] = x_des[i] - x[i]
+    # 0.5 Σ_k R[:, k] x R_des[:, k]
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 0.0
+        for c in range(3):
+            s += R[j, c] * R_des[k, c] - R[k, c] * R_des[j, c]
+        err[3 + i] = weight * 0.5 * s
+    J = np.empty((6, n))
+    for i in range(3):
+        for c in range(n):
+            J[i, c] = jacp[i, dof0 + c]
+            J[3 + i, c] = weight * jacr[i, dof0 + c]
+    A = J @ J.T
+    for i in range(6):
+        A[i, i] += damping2
+    y = np.linalg.solve(A, err)
+    dq = J.T @ y
+    big = 0.0
+    for c in range(n):
+        big = max(big, abs(dq[c]))
+    scale = max_step / big if big > max_step else 1.0
+    for c in range(n):
+        q_out[c] = q[c] + scale * dq[c]
+    return np.sqrt(err[0] ** 2 + err[1] ** 2 + err[2] ** 2)
+
+
+class DampedLeastSquaresIK:
+    """Joint targets for a Cartesian tool-tip pose, warm-started from the last solution."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        site_id: int,
+        dof_slice: slice,
+        qpos_slice: slice,
+        damping: float = 1e-3,
+        rotation_weight: float = 0.3,
+    ) -> None:
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.site_id = site_id
+        self.dof_slice = dof_slice
+        self.qpos_slice = qpos_slice
+        self.damping2 = damping**2
+        self.rotation_weight = rotation_weight
+        self._jacp = np.zeros((3, model.nv))
+        self._jacr = np.zeros((3, model.nv))
+        self.dof0 = int(dof_slice.start)
+
+    def forward(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Tool-tip position and rotation matrix at joint configuration q."""
+        self.data.qpos[self.qpos_slice] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        return (
+            self.data.site_xpos[self.site_id].copy(),
+            self.data.site_xmat[self.site_id].reshape(3, 3).copy(),
+        )
+
+    def step(
+        self, q: FloatArray, x_des: FloatArray, R_des: FloatArray, max_step: float = 0.2
+    ) -> tuple[FloatArray, float]:
+        """One DLS iteration from q toward (x_des, R_des); returns (q_new, position error)."""
+        q_new = np.empty_like(q)
+        err = self.step_into(q, x_des, R_des, q_new, max_step)
+        return q_new, err
+
+    def step_into(
+        self,
+        q: FloatArray,
+        x_des: FloatArray,
+        R_des: FloatArray,
+        q_out: FloatArray,
+        max_step: float = 0.2,
+    ) -> float:
+        """`step` writing into q_out (may alias q), for the allocation-free control loop."""
+        d = self.data
+        d.qpos[self.qpos_slice] = q
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+        mujoco.mj_jacSite(self.model, d, self._jacp, self._jacr, self.site_id)
+        return float(
+            _dls_kernel(
+                self._jacp, self._jacr, d.site_xpos[self.site_id],
+                d.site_xmat[self.site_id].reshape(3, 3), x_des, R_des, q,
+                self.dof0, self.rotation_weight, self.damping2, max_step, q_out,
+            )
+        )
+
+    def solve(
+        self,
+        q0: FloatArray,
+        x_des: FloatArray,
+        R_des: FloatArray,
+        tol: float = 1e-5,
+        max_iters: int = 200,
+    ) -> tuple[FloatArray, float]:
+        """Iterate to convergence; returns (q, final position error in m)."""
+        q = q0.copy()
+        err = np.inf
+        for _ in range(max_iters):
+            q, err = self.step(q, x_des, R_des)
+            if err < tol:
+                break
+        x, _ = self.forward(q)
+        return q, float(np.linalg.norm(x_des - x))

@@ -1,0 +1,145 @@
+"""The low-level control stack of Fig 2: trajectory -> admittance -> IK -> SPD -> torques.
+
+Rates: the policy (or expert) sets the trajectory point x_0 at ~20 Hz; admittance
+and IK run every `decimation` physics steps (100 Hz by default) on x_0 interpolated
+linearly between policy ticks; SPD runs every 500 Hz physics step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from core.control.admittance import AdmittanceController, AdmittanceGains
+from core.control.ik import DampedLeastSquaresIK
+from core.control.spd import SPDController, SPDGains
+from core.sim.scene import Scene
+from core.sim.ur5e import TORQUE_LIMITS
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class StackConfig:
+    """How the stack is wired and how fast each layer runs."""
+
+    spd: SPDGains = field(default_factory=SPDGains)
+    """Joint-space SPD gains."""
+    admittance: AdmittanceGains = field(default_factory=AdmittanceGains)
+    """Cartesian admittance parameters (Eq 7)."""
+    use_admittance: bool = True
+    """False gives the Fig 6 baseline: SPD position control tracks x_0 directly."""
+    gravity_compensation: bool = True
+    """Add the bias forces c to the SPD torque, as the UR5e's own controller does."""
+    policy_dt: float = 0.05
+    """Period of one trajectory tick (s): the 20 Hz policy rate."""
+    decimation: int = 5
+    """Physics steps per admittance + IK update (5 -> 100 Hz at 500 Hz physics)."""
+    ik_iterations: int = 1
+    """DLS iterations per IK update; warm-starting makes one enough while tracking."""
+
+
+@dataclass
+class TickLog:
+    """What one tick measured, sampled at the admittance rate."""
+
+    fz: FloatArray
+    """Bias-corrected z force on the tool from the flange sensor (N, + pushes up)."""
+    contact_fz: FloatArray
+    """z contact force on the tool summed over its contacts (N)."""
+
+
+class ControlStack:
+    """Runs the stack on a `Scene`; `tick(x0)` advances one policy period."""
+
+    def __init__(self, scene: Scene, config: StackConfig | None = None) -> None:
+        self.scene = scene
+        self.config = config or StackConfig()
+        cfg = self.config
+        m = scene.model
+        self.dt = float(m.opt.timestep)
+        self.steps_per_tick = round(cfg.policy_dt / self.dt)
+        if self.steps_per_tick % cfg.decimation:
+            raise ValueError(
+                f"decimation={cfg.decimation} must divide the {self.steps_per_tick} "
+                "physics steps of one policy tick"
+            )
+        self.spd = SPDController(cfg.spd, self.dt, TORQUE_LIMITS, cfg.gravity_compensation)
+        self.admittance = AdmittanceController(cfg.admittance, self.dt * cfg.decimation)
+        self.ik = DampedLeastSquaresIK(m, scene.tool_site, scene.dof_slice, scene.qpos_slice)
+        self._M = np.zeros((m.nv, m.nv))
+        # Views into MjData stay valid for the data's lifetime: build them once.
+        d = scene.data
+        self._q = d.qpos[scene.qpos_slice]
+        self._qd = d.qvel[scene.dof_slice]
+        self._c = d.qfrc_bias[scene.dof_slice]
+        self._ctrl = d.ctrl[:6]
+        self.q_target = np.zeros(6)
+        self.x0 = np.zeros(3)
+        self.x_des = np.zeros(3)
+        self.R_des = np.eye(3)
+        self._spd_update = self.spd.bind(
+            self._M, self._c, self._q, self._qd, self.q_target, self._ctrl
+        )
+
+    def reset(self) -> None:
+        """Adopt the current (resting) arm state: tare the sensor, hold position."""
+        self.scene.zero_force_sensor()
+        self.admittance.reset()
+        self.q_target[:] = self.scene.q
+        self.x0[:] = self.scene.tool_pos
+        self.x_des[:] = self.x0
+        self.R_des[:] = self.scene.tool_xmat
+
+    def settle_to(self, x0: FloatArray, tol: float = 1e-5) -> float:
+        """Teleport the arm to rest at the IK solution for x0 (for resets); returns error."""
+        q, err = self.ik.solve(self.scene.q.copy(), x0, self.R_des, tol=tol)
+        self.scene.set_arm_state(q, np.zeros(6))
+        self.reset()
+        return err
+
+    def physics_step(self) -> None:
+        """One 500 Hz step: current-state M and c from mj_step1, SPD, then mj_step2."""
+        m, d = self.scene.model, self.scene.data
+        mujoco.mj_step1(m, d)
+        mujoco.mj_fullM(m, d, self._M)
+        self._spd_update()
+        mujoco.mj_step2(m, d)
+
+    def tick(self, x0_next: FloatArray, log: bool = False) -> TickLog | None:
+        """Move the trajectory point to x0_next over one policy period."""
+        cfg = self.config
+        scene, m, d = self.scene, self.scene.model, self.scene.data
+        n_updates = self.steps_per_tick // cfg.decimation
+        x0_start = self.x0.copy()
+        delta = (np.asarray(x0_next, dtype=float) - x0_start) / n_updates
+        fz = np.zeros(n_updates) if log else None
+        contact_fz = np.zeros(n_updates) if log else None
+        # Hot loop: bound names, no allocation per physics step (see DESIGN notes).
+        step1, step2, full_m = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_fullM
+        M, q_target, x0, x_des = self._M, self.q_target, self.x0, self.x_des
+        spd_update = self._spd_update
+        for k in range(n_updates):
+            x0 += delta
+            f_ext = scene.external_force()
+            if cfg.use_admittance:
+                np.add(x0, self.admittance.update(f_ext), out=x_des)
+            else:
+                x_des[:] = x0
+            for _ in range(cfg.ik_iterations):
+                self.ik.step_into(q_target, x_des, self.R_des, q_target)
+            if fz is not None and contact_fz is not None:
+                fz[k] = f_ext[2]
+                contact_fz[k] = scene.tool_contact_force()[2]
+            for _ in range(cfg.decimation):
+                step1(m, d)
+                full_m(m, d, M)
+                spd_update()
+                step2(m, d)
+        x0[:] = x0_next
+        if fz is None or contact_fz is None:
+            return None
+        return TickLog(fz=fz, contact_fz=contact_fz)
