@@ -11,8 +11,8 @@ Registrar = Callable[["argparse._SubParsersAction[argparse.ArgumentParser]"], No
 
 
 def _registrars() -> list[Registrar]:
-    from core.experiments.cli import register as register_experiments
     from core.bench_cli import register as register_bench
+    from core.experiments.cli import register as register_experiments
 
     return [register_experiments, register_bench]
 

@@ -93,7 +93,13 @@ class AdmittanceController:
         """Advance one step under the measured external force; returns e = x_d - x_0."""
         g = self.gains
         _admittance_kernel(
-            f_ext, g.mass, g.damping, self._k, self.active, self.dt, self.offset,
+            f_ext,
+            g.mass,
+            g.damping,
+            self._k,
+            self.active,
+            self.dt,
+            self.offset,
             self.offset_vel,
         )
         return self.offset

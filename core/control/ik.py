@@ -18,8 +18,12 @@ FloatArray = NDArray[np.float64]
 def orientation_error(R: FloatArray, R_des: FloatArray) -> FloatArray:
     """Small-angle rotation vector taking R to R_des (world frame)."""
     return np.asarray(
-        0.5 * (np.cross(R[:, 0], R_des[:, 0]) + np.cross(R[:, 1], R_des[:, 1])
-               + np.cross(R[:, 2], R_des[:, 2]))
+        0.5
+        * (
+            np.cross(R[:, 0], R_des[:, 0])
+            + np.cross(R[:, 1], R_des[:, 1])
+            + np.cross(R[:, 2], R_des[:, 2])
+        )
     )
 
 
@@ -38,7 +42,10 @@ def _dls_kernel(
     max_step: float,
     q_out: FloatArray,
 ) -> float:
-    """One damped-least-squares step dq = Jᵀ(JJᵀ + λ²I)⁻¹ err, clamped; returns |pos err|.
+    """One damped-least-squares step dq = Jᵀ(JJᵀ + λ²I)⁻¹ err, clamped; returns |err|.
+
+    err stacks the position error (m) and the weighted rotation error, so a pose
+    counts as reached only when the tool also points the right way.
 
     Compiled because numpy's per-call overhead on 6x6 problems costs more than the
     arithmetic; `orientation_error` is the readable form of the rotation part.
@@ -70,7 +77,10 @@ def _dls_kernel(
     scale = max_step / big if big > max_step else 1.0
     for c in range(n):
         q_out[c] = q[c] + scale * dq[c]
-    return np.sqrt(err[0] ** 2 + err[1] ** 2 + err[2] ** 2)
+    total = 0.0
+    for i in range(6):
+        total += err[i] ** 2
+    return np.sqrt(total)
 
 
 class DampedLeastSquaresIK:
@@ -108,7 +118,7 @@ class DampedLeastSquaresIK:
     def step(
         self, q: FloatArray, x_des: FloatArray, R_des: FloatArray, max_step: float = 0.2
     ) -> tuple[FloatArray, float]:
-        """One DLS iteration from q toward (x_des, R_des); returns (q_new, position error)."""
+        """One DLS iteration from q toward (x_des, R_des); returns (q_new, pose error)."""
         q_new = np.empty_like(q)
         err = self.step_into(q, x_des, R_des, q_new, max_step)
         return q_new, err
@@ -129,9 +139,18 @@ class DampedLeastSquaresIK:
         mujoco.mj_jacSite(self.model, d, self._jacp, self._jacr, self.site_id)
         return float(
             _dls_kernel(
-                self._jacp, self._jacr, d.site_xpos[self.site_id],
-                d.site_xmat[self.site_id].reshape(3, 3), x_des, R_des, q,
-                self.dof0, self.rotation_weight, self.damping2, max_step, q_out,
+                self._jacp,
+                self._jacr,
+                d.site_xpos[self.site_id],
+                d.site_xmat[self.site_id].reshape(3, 3),
+                x_des,
+                R_des,
+                q,
+                self.dof0,
+                self.rotation_weight,
+                self.damping2,
+                max_step,
+                q_out,
             )
         )
 
@@ -143,12 +162,13 @@ class DampedLeastSquaresIK:
         tol: float = 1e-5,
         max_iters: int = 200,
     ) -> tuple[FloatArray, float]:
-        """Iterate to convergence; returns (q, final position error in m)."""
+        """Iterate to convergence; returns (q, final pose error: m, rotation weighted)."""
         q = q0.copy()
         err = np.inf
         for _ in range(max_iters):
             q, err = self.step(q, x_des, R_des)
             if err < tol:
                 break
-        x, _ = self.forward(q)
-        return q, float(np.linalg.norm(x_des - x))
+        x, R = self.forward(q)
+        rot = self.rotation_weight * orientation_error(R, R_des)
+        return q, float(np.sqrt(np.sum((x_des - x) ** 2) + np.sum(rot**2)))

@@ -181,8 +181,20 @@ class SPDController:
         is what the controller must not anticipate.
         """
         _spd_kernel(
-            M, c, q, qd, q_target, self.kp, self.b, self.kd_dt, self.limit,
-            self.gravity_compensation, self._A, self._u, self._qdd, self.tau,
+            M,
+            c,
+            q,
+            qd,
+            q_target,
+            self.kp,
+            self.b,
+            self.kd_dt,
+            self.limit,
+            self.gravity_compensation,
+            self._A,
+            self._u,
+            self._qdd,
+            self.tau,
         )
         return self.tau
 
@@ -200,6 +212,19 @@ class SPDController:
         Writing τ straight into `tau_out` (the ctrl view) saves a copy per step.
         """
         return functools.partial(
-            _spd_kernel, M, c, q, qd, q_target, self.kp, self.b, self.kd_dt, self.limit,
-            self.gravity_compensation, self._A, self._u, self._qdd, tau_out,
+            _spd_kernel,
+            M,
+            c,
+            q,
+            qd,
+            q_target,
+            self.kp,
+            self.b,
+            self.kd_dt,
+            self.limit,
+            self.gravity_compensation,
+            self._A,
+            self._u,
+            self._qdd,
+            tau_out,
         )

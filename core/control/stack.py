@@ -80,23 +80,27 @@ class ControlStack:
         self.q_target = np.zeros(6)
         self.x0 = np.zeros(3)
         self.x_des = np.zeros(3)
-        self.R_des = np.eye(3)
+        self.R_des = scene.home_tool_xmat.copy()
         self._spd_update = self.spd.bind(
             self._M, self._c, self._q, self._qd, self.q_target, self._ctrl
         )
 
     def reset(self) -> None:
-        """Adopt the current (resting) arm state: tare the sensor, hold position."""
+        """Adopt the current (resting) arm state: tare the sensor, hold position.
+
+        The tool keeps pointing straight down (the home orientation) throughout.
+        """
         self.scene.zero_force_sensor()
         self.admittance.reset()
         self.q_target[:] = self.scene.q
         self.x0[:] = self.scene.tool_pos
         self.x_des[:] = self.x0
-        self.R_des[:] = self.scene.tool_xmat
 
     def settle_to(self, x0: FloatArray, tol: float = 1e-5) -> float:
         """Teleport the arm to rest at the IK solution for x0 (for resets); returns error."""
         q, err = self.ik.solve(self.scene.q.copy(), x0, self.R_des, tol=tol)
+        if err > 1e-3:
+            raise ValueError(f"x0={np.round(x0, 4).tolist()} is out of reach (IK error {err:.3g})")
         self.scene.set_arm_state(q, np.zeros(6))
         self.reset()
         return err

@@ -101,7 +101,7 @@ def build_scene_xml(task: Task) -> str:
     <site name="goal" pos="{dx} 0 {top + 0.001}" size="0.012" rgba="1 0.1 0.1 0.9"
           type="sphere"/>
     <site name="target" pos="{dx} 0.1 {top + 0.0005}" size="0.02 0.0005"
-          type="cylinder" rgba="0.1 0.8 0.2 {1 if task == 'push' else 0}"/>
+          type="cylinder" rgba="0.1 0.8 0.2 {1 if task == "push" else 0}"/>
     <camera name="desk_cam" pos="0.55 -1.25 1.45" xyaxes="1 0 0 0 0.55 0.835"/>
     <camera name="side_cam" pos="0.5 -1.4 1.0" xyaxes="1 0 0 0 0.1 1"/>
     {ur5e_body_xml(tool.xml, BASE_POS)}
@@ -114,8 +114,11 @@ def build_scene_xml(task: Task) -> str:
       {ur5e_sensor_xml()}
   </sensor>
   <keyframe>
-    <key name="home" qpos="{" ".join(f"{v:.6f}" for v in HOME_QPOS)}{" " + " ".join(
-        f"{v}" for v in (dx, 0.0, top + half_cube, 1, 0, 0, 0)) if task == "push" else ""}"/>
+    <key name="home" qpos="{" ".join(f"{v:.6f}" for v in HOME_QPOS)}{
+        " " + " ".join(f"{v}" for v in (dx, 0.0, top + half_cube, 1, 0, 0, 0))
+        if task == "push"
+        else ""
+    }"/>
   </keyframe>
 </mujoco>
 """
@@ -158,6 +161,8 @@ class Scene:
         self._force_bias = np.zeros(3)
         self._contact_buf = np.zeros(6)
         self.reset_home()
+        self.home_tool_xmat = self.tool_xmat.copy()
+        """Tool orientation at the home pose (pointing straight down): the working pose."""
 
     # -- parameters -------------------------------------------------------------------
     def set_desk_height(self, height: float) -> None:

@@ -32,14 +32,17 @@ def sponge() -> ToolSpec:
     sx, sy, sz = (s / 2 for s in SPONGE_SIZE)
     mount = TOOL_MOUNT_LENGTH
     tip = mount + 2 * sz
-    # Soft contact: a time constant of 20 ms and a wide impedance ramp make the
-    # sponge compress by millimetres under tens of newtons instead of acting rigid.
+    # Soft contact. The impedance ramps from 0.01 at first touch to 0.95 at 10 mm
+    # of compression, so force builds with compression like a spring (~2.5 mm at
+    # 10 N) instead of jumping to whatever the stiff arm pushes with; MuJoCo's
+    # default (0.9 at first touch) made the sponge chatter at ~25 Hz while sliding.
+    # solmix lets the sponge's softness, not the desk's stiffness, set the pair.
     xml = f"""
       <geom name="tool_mount" class="link" type="cylinder" size="0.035 {mount / 2}"
             pos="0 0 {mount / 2}" rgba="0.25 0.25 0.27 1" mass="0.05"/>
       <geom name="sponge" type="box" size="{sx} {sy} {sz}" pos="0 0 {mount + sz}"
             mass="{SPONGE_MASS}" rgba="0.95 0.85 0.2 1" friction="0.4 0.005 0.0001"
-            solref="0.02 1" solimp="0.8 0.95 0.01" contype="1" conaffinity="1"
+            solref="0.02 1" solimp="0.01 0.95 0.01" solmix="1000" contype="1" conaffinity="1"
             condim="3"/>
       <site name="tool_tip" pos="0 0 {tip}" size="0.005" rgba="1 0 0 1"/>"""
     return ToolSpec("sponge", xml, tip)

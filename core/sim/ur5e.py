@@ -49,7 +49,8 @@ def ur5e_body_xml(tool_xml: str, base_pos: tuple[float, float, float]) -> str:
         <body name="upper_arm_link" pos="0 0.138 0" quat="1 0 1 0">
           <inertial mass="8.393" pos="0 0 0.2125" diaginertia="0.133886 0.133886 0.0151074"/>
           <joint name="shoulder_lift" axis="0 1 0" {lim}/>
-          <geom class="link" type="cylinder" size="0.06 0.065" quat="1 1 0 0" rgba="0.45 0.6 0.8 1"/>
+          <geom class="link" type="cylinder" size="0.06 0.065" quat="1 1 0 0"
+                rgba="0.45 0.6 0.8 1"/>
           <geom class="link" type="capsule" size="0.05" fromto="0 0 0.05 0 0 0.425"
                 rgba="0.82 0.82 0.85 1"/>
           <body name="forearm_link" pos="0 -0.131 0.425">
@@ -101,4 +102,7 @@ def ur5e_actuator_xml() -> str:
 
 def ur5e_sensor_xml() -> str:
     """Force/torque sensor at the flange: what a wrist F/T sensor would read."""
-    return '<force name="flange_force" site="flange"/>\n      <torque name="flange_torque" site="flange"/>'
+    return (
+        '<force name="flange_force" site="flange"/>\n'
+        '      <torque name="flange_torque" site="flange"/>'
+    )

@@ -1,0 +1,102 @@
+"""The position-controlled expert system P (Fig 2): scripted trajectories that know φ.
+
+The expert writes the next trajectory point x_0 at the policy rate, as a velocity
+command, from what it observes plus the true parameter. It is what π_actual imitates
+(Alg 3), so it is a function of the current state only: no hidden phase variables.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.sim.scene import CUBE_FRICTION, CUBE_SIZE
+from core.sim.tools import PUSHER_RADIUS
+
+FloatArray = NDArray[np.float64]
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """Speeds and offsets of the scripted expert."""
+
+    max_speed: float = 0.15
+    """Cartesian speed limit of x_0 (m/s)."""
+    approach_gain: float = 4.0
+    """Proportional gain near the goal (1/s): speed = min(max_speed, gain · distance)."""
+    press_depth: float = 0.02
+    """Wipe: how far below the desk top x_0 runs (m); admittance turns it into ~K_d·depth."""
+    push_height: float = 0.02
+    """Push: tool-tip height above the desk while pushing (m), below the cube's centre."""
+    clearance: float = 0.08
+    """Push: tool-tip height above the desk while repositioning (m)."""
+    push_stiffness: float = 100.0
+    """Push: the admittance stiffness in xy (N/m), for the expert's lag compensation."""
+
+
+def _toward(x0: FloatArray, target: FloatArray, cfg: ExpertConfig) -> FloatArray:
+    delta = target - x0
+    dist = float(np.linalg.norm(delta))
+    if dist < 1e-9:
+        return np.zeros(3)
+    speed = min(cfg.max_speed, cfg.approach_gain * dist)
+    return np.asarray(delta / dist * speed)
+
+
+def wipe_expert_velocity(
+    x0: FloatArray, goal_xy: FloatArray, desk_height: float, cfg: ExpertConfig
+) -> FloatArray:
+    """Slide x_0 to the goal at press depth below the (true) desk top.
+
+    Height is servoed on its own, faster than the slide, so the sponge reaches its
+    pressing depth within a few ticks wherever the goal is.
+    """
+    v = _toward(x0, np.array([goal_xy[0], goal_xy[1], x0[2]]), cfg)
+    dz = desk_height - cfg.press_depth - x0[2]
+    v[2] = float(np.clip(cfg.approach_gain * 2 * dz, -cfg.max_speed, cfg.max_speed))
+    return v
+
+
+def push_expert_velocity(
+    x0: FloatArray,
+    tool_pos: FloatArray,
+    cube_pos: FloatArray,
+    target_xy: FloatArray,
+    desk_height: float,
+    cube_mass: float,
+    cfg: ExpertConfig,
+) -> FloatArray:
+    """Get behind the cube, lower, and push it along the line to the target.
+
+    The xy admittance lets the pusher lag the cube's friction μ·m·g by μ·m·g/K, so
+    the expert (which knows m) leads x_0 by that much: a wrong mass leaves the cube
+    short of or past the target. That is what makes the mass observable in clips.
+    """
+    to_target = target_xy - cube_pos[:2]
+    dist = float(np.linalg.norm(to_target))
+    if dist < 1e-6:
+        return _toward(x0, np.array([x0[0], x0[1], desk_height + cfg.clearance]), cfg)
+    u = to_target / dist
+    contact_offset = CUBE_SIZE / 2 + PUSHER_RADIUS
+    behind = cube_pos[:2] - u * (contact_offset + 0.015)
+    rel = tool_pos[:2] - cube_pos[:2]
+    along = float(rel @ u)
+    lateral = abs(float(rel[0] * u[1] - rel[1] * u[0]))
+    low = desk_height + cfg.push_height
+    high = desk_height + cfg.clearance
+    aligned = lateral < 0.012 and along < -contact_offset + 0.01
+    lowered = tool_pos[2] < low + 0.015
+    if aligned and lowered:
+        lag = CUBE_FRICTION * cube_mass * GRAVITY / cfg.push_stiffness
+        final = target_xy - u * (contact_offset - lag)
+        return _toward(x0, np.array([final[0], final[1], low]), cfg)
+    near_behind = float(np.linalg.norm(tool_pos[:2] - behind)) < 0.01
+    if near_behind or (aligned and tool_pos[2] < high + 0.01):
+        return _toward(x0, np.array([behind[0], behind[1], low]), cfg)
+    if tool_pos[2] < high - 0.01:
+        # Too low to travel: rise first, so the pusher never sweeps into the cube.
+        return _toward(x0, np.array([x0[0], x0[1], high]), cfg)
+    return _toward(x0, np.array([behind[0], behind[1], high]), cfg)

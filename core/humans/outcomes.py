@@ -1,0 +1,79 @@
+"""What a person can see of a clip or a grid-world step: the inputs of simulated teachers.
+
+Teachers judge these observable summaries, never the hidden φ, so a simulated
+human is limited to what a real participant could read off the video.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+Task = Literal["wipe", "push"]
+
+
+@dataclass(frozen=True)
+class ClipOutcome:
+    """The visible result of one preference clip.
+
+    Wipe clips are judged by `contact_in_band_fraction`, the fraction of time the
+    sponge touches the desk with a force in [1 N, 60 N]; push clips by
+    `final_distance`, the final cube-to-target distance in metres. `frame_scores`
+    optionally splits the score over frames (e.g. in-band indicator / T), which
+    lets a myopic teacher (B-Pref γ < 1) weight the end of the clip more.
+    """
+
+    task: Task
+    contact_in_band_fraction: float | None = None
+    final_distance: float | None = None
+    frame_scores: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.task == "wipe":
+            f = self.contact_in_band_fraction
+            if f is None or not 0.0 <= f <= 1.0:
+                raise ValueError(f"wipe clip needs contact_in_band_fraction in [0, 1], got {f}")
+        elif self.task == "push":
+            d = self.final_distance
+            if d is None or not (math.isfinite(d) and d >= 0.0):
+                raise ValueError(f"push clip needs a finite final_distance >= 0 m, got {d}")
+        else:
+            raise ValueError(f"task must be 'wipe' or 'push', got {self.task!r}")
+        if self.frame_scores is not None:
+            if len(self.frame_scores) == 0 or not all(map(math.isfinite, self.frame_scores)):
+                raise ValueError(
+                    f"frame_scores must be finite and non-empty, got {self.frame_scores}"
+                )
+            object.__setattr__(self, "frame_scores", tuple(float(s) for s in self.frame_scores))
+
+    @property
+    def score(self) -> float:
+        """Higher is better: the in-band fraction (wipe) or minus the final distance (push)."""
+        if self.task == "wipe":
+            assert self.contact_in_band_fraction is not None
+            return float(self.contact_in_band_fraction)
+        assert self.final_distance is not None
+        return -float(self.final_distance)
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """One grid-world step of the planner as a person watching it sees it.
+
+    A wall bump leaves the sponge where it was and a revisit enters a wiped
+    cell, so neither can coincide with entering an unwiped cell.
+    """
+
+    entered_unwiped: bool
+    revisit: bool
+    wall_bump: bool
+    step_index: int
+
+    def __post_init__(self) -> None:
+        if self.entered_unwiped and (self.revisit or self.wall_bump):
+            raise ValueError(
+                f"a step cannot both enter an unwiped cell and be a revisit/wall bump: {self}"
+            )
+        if self.step_index < 0:
+            raise ValueError(f"step_index must be >= 0, got {self.step_index}")

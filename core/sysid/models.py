@@ -1,0 +1,195 @@
+"""SI (distribution over Φ) and OSI (direct regression) models from trajectory slices.
+
+Both use the paper's MLP (§5.3: 256-128-64-32, tanh) and carry their input
+normalisation as buffers, so a checkpoint alone reproduces the estimates.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from numpy.typing import ArrayLike
+from torch import nn
+
+from core.sysid.candidates import CandidateSet
+
+HIDDEN: tuple[int, ...] = (256, 128, 64, 32)
+"""Hidden widths of the paper's SI and OSI networks (§5.3)."""
+
+_STD_FLOOR = 1e-6
+
+
+def mlp_trunk(input_dim: int, hidden: Sequence[int] = HIDDEN) -> nn.Sequential:
+    """Linear+tanh layers input_dim -> hidden[0] -> ... -> hidden[-1], shared by SI and OSI."""
+    if input_dim < 1 or not hidden or any(h < 1 for h in hidden):
+        raise ValueError(
+            f"need input_dim >= 1 and positive hidden widths, got {input_dim}, {hidden}"
+        )
+    layers: list[nn.Module] = []
+    width = input_dim
+    for h in hidden:
+        layers += [nn.Linear(width, h), nn.Tanh()]
+        width = h
+    return nn.Sequential(*layers)
+
+
+def as_tensor(
+    x: ArrayLike | torch.Tensor, dtype: torch.dtype | None = torch.float32
+) -> torch.Tensor:
+    """Tensor of array-like input, float32 (the models' dtype) unless dtype is None."""
+    t = x if isinstance(x, torch.Tensor) else torch.as_tensor(np.asarray(x))
+    return t if dtype is None else t.to(dtype)
+
+
+def _moments(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    mean = x.mean(dim=0)
+    std = x.std(dim=0, unbiased=False) if x.shape[0] > 1 else torch.ones_like(mean)
+    # A constant feature would divide by ~0; leave it centred but unscaled.
+    std = torch.where(std < _STD_FLOOR, torch.ones_like(std), std)
+    return mean, std
+
+
+class _SliceModel(nn.Module):
+    """Common parts: the trunk, input normalisation and the checkpoint format."""
+
+    kind: ClassVar[str]
+    x_mean: torch.Tensor
+    x_std: torch.Tensor
+
+    def __init__(self, input_dim: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        self.input_dim = int(input_dim)
+        self.hidden = tuple(int(h) for h in hidden)
+        self.trunk = mlp_trunk(self.input_dim, self.hidden)
+        self.register_buffer("x_mean", torch.zeros(self.input_dim))
+        self.register_buffer("x_std", torch.ones(self.input_dim))
+
+    def _check_x(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() != 2 or x.shape[1] != self.input_dim or x.shape[0] < 1:
+            raise ValueError(
+                f"slices must be (B >= 1, {self.input_dim}), got shape {tuple(x.shape)}"
+            )
+        return x
+
+    def features(self, x: ArrayLike | torch.Tensor) -> torch.Tensor:
+        """Trunk output for normalised slices x (B, input_dim)."""
+        xt = self._check_x(as_tensor(x))
+        return self.trunk((xt - self.x_mean) / self.x_std)
+
+    def fit_normaliser(self, x: ArrayLike | torch.Tensor) -> None:
+        """Set the input mean/std from a training set of slices (B, input_dim)."""
+        xt = self._check_x(as_tensor(x))
+        mean, std = _moments(xt)
+        self.x_mean.copy_(mean)
+        self.x_std.copy_(std)
+
+    def config(self) -> dict[str, Any]:
+        """Constructor arguments, enough to rebuild the module before loading its weights."""
+        return {"input_dim": self.input_dim, "hidden": list(self.hidden)}
+
+    def to_checkpoint(self) -> dict[str, Any]:
+        """A torch.save-able dict: kind, config and state_dict (weights and normalisers)."""
+        return {"kind": self.kind, "config": self.config(), "state_dict": self.state_dict()}
+
+
+class SIModel(_SliceModel):
+    """SI: τ -> Dist(φ) over a finite candidate set Φ (paper §4.2, Alg 1 and 2)."""
+
+    kind = "si"
+
+    def __init__(self, input_dim: int, num_candidates: int, hidden: Sequence[int] = HIDDEN) -> None:
+        if num_candidates < 2:
+            raise ValueError(f"SI needs at least 2 candidates, got {num_candidates}")
+        super().__init__(input_dim, hidden)
+        self.num_candidates = int(num_candidates)
+        self.head = nn.Linear(self.hidden[-1], self.num_candidates)
+
+    def logits(self, x: ArrayLike | torch.Tensor) -> torch.Tensor:
+        """Unnormalised scores (B, K)."""
+        out: torch.Tensor = self.head(self.features(x))
+        return out
+
+    def forward(self, x: ArrayLike | torch.Tensor) -> torch.Tensor:
+        """Distribution over Φ per slice, (B, K), rows summing to 1."""
+        return torch.softmax(self.logits(x), dim=-1)
+
+    def session_distribution(self, x: ArrayLike | torch.Tensor) -> torch.Tensor:
+        """Average of the per-slice distributions, (1, K): one belief from many slices."""
+        return self.forward(x).mean(dim=0, keepdim=True)
+
+    def estimate(self, x: ArrayLike | torch.Tensor, candidates: CandidateSet) -> float:
+        """Point estimate of φ: the mean over Φ of the slice-averaged distribution."""
+        if len(candidates) != self.num_candidates:
+            raise ValueError(
+                f"model predicts over {self.num_candidates} candidates, got {candidates!r}"
+            )
+        with torch.no_grad():
+            dist = self.session_distribution(x)[0]
+        return candidates.mean(dist.double().numpy())
+
+    def config(self) -> dict[str, Any]:
+        return {**super().config(), "num_candidates": self.num_candidates}
+
+    @classmethod
+    def from_checkpoint(cls, ckpt: dict[str, Any]) -> SIModel:
+        """Rebuild from `to_checkpoint()` output."""
+        _check_kind(ckpt, cls.kind)
+        cfg = ckpt["config"]
+        model = cls(cfg["input_dim"], cfg["num_candidates"], cfg["hidden"])
+        model.load_state_dict(ckpt["state_dict"])
+        return model
+
+
+class OSIModel(_SliceModel):
+    """OSI baseline (Yu et al. 2017): the same trunk regressing φ directly."""
+
+    kind = "osi"
+    phi_mean: torch.Tensor
+    phi_std: torch.Tensor
+
+    def __init__(self, input_dim: int, hidden: Sequence[int] = HIDDEN) -> None:
+        super().__init__(input_dim, hidden)
+        self.head = nn.Linear(self.hidden[-1], 1)
+        self.register_buffer("phi_mean", torch.zeros(()))
+        self.register_buffer("phi_std", torch.ones(()))
+
+    def forward_normalised(self, x: ArrayLike | torch.Tensor) -> torch.Tensor:
+        """Prediction in normalised target units, (B,); what pretraining regresses."""
+        out: torch.Tensor = self.head(self.features(x)).squeeze(-1)
+        return out
+
+    def forward(self, x: ArrayLike | torch.Tensor) -> torch.Tensor:
+        """Predicted φ per slice in physical units, (B,)."""
+        return self.forward_normalised(x) * self.phi_std + self.phi_mean
+
+    def fit_target_normaliser(self, phi: ArrayLike | torch.Tensor) -> None:
+        """Set phi_mean/phi_std from training targets (N,) so the head sees unit scale."""
+        pt = as_tensor(phi)
+        if pt.dim() != 1 or pt.shape[0] < 1:
+            raise ValueError(f"phi must be (N,), got shape {tuple(pt.shape)}")
+        mean, std = _moments(pt.unsqueeze(1))
+        self.phi_mean.copy_(mean[0])
+        self.phi_std.copy_(std[0])
+
+    def estimate(self, x: ArrayLike | torch.Tensor) -> float:
+        """Point estimate of φ: the prediction averaged over a batch of slices."""
+        with torch.no_grad():
+            return float(self.forward(x).mean())
+
+    @classmethod
+    def from_checkpoint(cls, ckpt: dict[str, Any]) -> OSIModel:
+        """Rebuild from `to_checkpoint()` output."""
+        _check_kind(ckpt, cls.kind)
+        cfg = ckpt["config"]
+        model = cls(cfg["input_dim"], cfg["hidden"])
+        model.load_state_dict(ckpt["state_dict"])
+        return model
+
+
+def _check_kind(ckpt: dict[str, Any], kind: str) -> None:
+    got = ckpt.get("kind")
+    if got != kind:
+        raise ValueError(f"checkpoint is of kind {got!r}, expected {kind!r}")

@@ -1,0 +1,62 @@
+import numpy as np
+import pytest
+import torch
+
+from core.sysid.candidates import cube_masses, desk_heights
+from core.sysid.models import HIDDEN, OSIModel, SIModel, mlp_trunk
+
+
+def test_trunk_has_the_paper_widths_and_tanh() -> None:
+    trunk = mlp_trunk(9)
+    linears = [m for m in trunk if isinstance(m, torch.nn.Linear)]
+    assert [m.out_features for m in linears] == list(HIDDEN)
+    assert sum(isinstance(m, torch.nn.Tanh) for m in trunk) == len(HIDDEN)
+
+
+def test_si_outputs_a_distribution_per_slice() -> None:
+    torch.manual_seed(0)
+    model = SIModel(5, 11)
+    dist = model(np.zeros((3, 5)))
+    assert dist.shape == (3, 11)
+    assert torch.allclose(dist.sum(dim=1), torch.ones(3))
+    assert model.session_distribution(np.zeros((4, 5))).shape == (1, 11)
+
+
+def test_bad_slice_shape_names_the_shapes() -> None:
+    with pytest.raises(ValueError, match=r"\(B >= 1, 5\), got shape \(3, 4\)"):
+        SIModel(5, 11)(np.zeros((3, 4)))
+    with pytest.raises(ValueError, match=r"got shape \(5,\)"):
+        OSIModel(5)(np.zeros(5))
+
+
+def test_estimate_needs_the_matching_candidate_set() -> None:
+    model = SIModel(2, 11)
+    assert desk_heights().values[0] <= model.estimate(np.zeros((2, 2)), desk_heights()) <= 0.86
+    with pytest.raises(ValueError, match="11 candidates"):
+        model.estimate(np.zeros((2, 2)), cube_masses())
+
+
+def test_normaliser_centres_and_leaves_constant_features_unscaled() -> None:
+    model = SIModel(2, 3)
+    x = np.array([[1.0, 5.0], [3.0, 5.0]])
+    model.fit_normaliser(x)
+    assert model.x_mean.tolist() == [2.0, 5.0] and model.x_std.tolist() == [1.0, 1.0]
+
+
+@pytest.mark.parametrize("cls", [SIModel, OSIModel])
+def test_checkpoint_round_trip_reproduces_outputs(cls: type[SIModel] | type[OSIModel]) -> None:
+    torch.manual_seed(1)
+    model: SIModel | OSIModel = SIModel(4, 6, (16, 8)) if cls is SIModel else OSIModel(4, (16, 8))
+    x = np.random.default_rng(0).normal(size=(5, 4))
+    model.fit_normaliser(x + 3.0)
+    if isinstance(model, OSIModel):
+        model.fit_target_normaliser(np.array([0.2, 0.4, 0.9]))
+    ckpt = model.to_checkpoint()
+    again = cls.from_checkpoint(ckpt)
+    assert again.config() == model.config()
+    assert torch.equal(again(x), model(x))
+
+
+def test_checkpoint_kind_is_checked() -> None:
+    with pytest.raises(ValueError, match="'osi', expected 'si'"):
+        SIModel.from_checkpoint(OSIModel(3).to_checkpoint())
