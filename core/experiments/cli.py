@@ -1,0 +1,41 @@
+"""`coachlab experiment FIG --out DIR [--quick] [--seed N]`: one command per paper figure.
+
+Each figure lives in its own module exposing `run(out: Path, quick: bool, seed: int)
+-> dict` that writes DIR/<fig>.csv, DIR/<fig>.png (or several PNGs) and
+DIR/summary.json, and returns the summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+from pathlib import Path
+from typing import Any
+
+FIGURES: dict[str, str] = {
+    "fig4a": "core.experiments.fig4a",
+    "fig4b": "core.experiments.fig4b",
+    "fig5": "core.experiments.fig5",
+    "fig6": "core.experiments.fig6",
+}
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    parser = sub.add_parser("experiment", help="reproduce one of the paper's figures")
+    parser.add_argument("figure", choices=sorted(FIGURES), help="which figure")
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument(
+        "--quick", action="store_true", help="small seeded run (seconds), for tests"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="master random seed")
+    parser.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    module = importlib.import_module(FIGURES[args.figure])
+    args.out.mkdir(parents=True, exist_ok=True)
+    summary: dict[str, Any] = module.run(args.out, quick=args.quick, seed=args.seed)
+    print(json.dumps(summary, indent=2))
+    print(f"wrote {args.out}/summary.json and figures")
+    return 0
