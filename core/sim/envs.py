@@ -144,7 +144,7 @@ class _StackEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         self._steps += 1
         return log.contact_fz
 
-    def velocity_to_action(self, velocity: FloatArray) -> FloatArray:
+    def velocity_to_action(self, velocity: FloatArray) -> NDArray[np.float32]:
         """Express an x_0 velocity (m/s) as this env's normalised action."""
         return np.clip(velocity / self.expert.max_speed, -1.0, 1.0).astype(np.float32)
 
@@ -236,7 +236,7 @@ class WipeEnv(_StackEnv):
         truncated = self._steps >= self.max_steps
         return self._obs(), float(reward), terminated, truncated, info
 
-    def expert_action(self, desk_height: float | None = None) -> FloatArray:
+    def expert_action(self, desk_height: float | None = None) -> NDArray[np.float32]:
         """What P commands now, believing the desk is at `desk_height` (default: true φ)."""
         h = self.scene.desk_height if desk_height is None else desk_height
         v = wipe_expert_velocity(self.stack.x0, self.goal, h, self.expert)
@@ -329,7 +329,7 @@ class PushEnv(_StackEnv):
         terminated = bool(info["is_success"] and settled)
         return self._obs(), float(reward), terminated, truncated, info
 
-    def expert_action(self, cube_mass: float | None = None) -> FloatArray:
+    def expert_action(self, cube_mass: float | None = None) -> NDArray[np.float32]:
         """What P commands now, believing the cube weighs `cube_mass` (default: true φ)."""
         m = self.scene.cube_mass if cube_mass is None else cube_mass
         s = self.scene
