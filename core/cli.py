@@ -3,18 +3,32 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Callable, Sequence
 
-# Each registrar adds its subcommands to the parser; new modules append here.
 Registrar = Callable[["argparse._SubParsersAction[argparse.ArgumentParser]"], None]
+
+# Modules that add subcommands through a `register(subparsers)` function.
+COMMAND_MODULES: tuple[str, ...] = (
+    "core.experiments.cli",
+    "core.bench_cli",
+    "core.pretrain_cli",
+    "server.cli",
+)
 
 
 def _registrars() -> list[Registrar]:
-    from core.bench_cli import register as register_bench
-    from core.experiments.cli import register as register_experiments
-
-    return [register_experiments, register_bench]
+    registrars: list[Registrar] = []
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:  # a real missing dependency, not an absent module
+                raise
+            continue
+        registrars.append(module.register)
+    return registrars
 
 
 def build_parser() -> argparse.ArgumentParser:

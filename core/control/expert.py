@@ -80,19 +80,30 @@ def push_expert_velocity(
     if dist < 1e-6:
         return _toward(x0, np.array([x0[0], x0[1], desk_height + cfg.clearance]), cfg)
     u = to_target / dist
+    normal = np.array([-u[1], u[0]])
     contact_offset = CUBE_SIZE / 2 + PUSHER_RADIUS
     behind = cube_pos[:2] - u * (contact_offset + 0.015)
     rel = tool_pos[:2] - cube_pos[:2]
     along = float(rel @ u)
-    lateral = abs(float(rel[0] * u[1] - rel[1] * u[0]))
+    signed_lateral = float(rel @ normal)
+    lateral = abs(signed_lateral)
     low = desk_height + cfg.push_height
     high = desk_height + cfg.clearance
-    aligned = lateral < 0.012 and along < -contact_offset + 0.01
+    # Touching the cube's back face: tolerate a larger sideways offset and steer it out,
+    # rather than lifting off and starting over every time the cube turns a little.
+    touching = -contact_offset - 0.01 < along < -contact_offset + 0.01
+    aligned = along < -contact_offset + 0.01 and (
+        lateral < 0.012 or (touching and lateral < CUBE_SIZE / 2 - 0.005)
+    )
     lowered = tool_pos[2] < low + 0.015
     if aligned and lowered:
         lag = CUBE_FRICTION * cube_mass * GRAVITY / cfg.push_stiffness
         final = target_xy - u * (contact_offset - lag)
-        return _toward(x0, np.array([final[0], final[1], low]), cfg)
+        v = _toward(x0, np.array([final[0], final[1], low]), cfg)
+        # Steer back onto the cube-target line through the cube's centre.
+        v[:2] -= normal * float(np.clip(cfg.approach_gain * signed_lateral, -0.05, 0.05))
+        speed = float(np.linalg.norm(v))
+        return v if speed <= cfg.max_speed else v * (cfg.max_speed / speed)
     near_behind = float(np.linalg.norm(tool_pos[:2] - behind)) < 0.01
     if near_behind or (aligned and tool_pos[2] < high + 0.01):
         return _toward(x0, np.array([behind[0], behind[1], low]), cfg)

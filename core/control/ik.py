@@ -12,6 +12,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from core.control.linalg import cholesky_solve
+
 FloatArray = NDArray[np.float64]
 
 
@@ -37,49 +39,57 @@ def _dls_kernel(
     R_des: FloatArray,
     q: FloatArray,
     dof0: int,
-    weight: float,
-    damping2: float,
-    max_step: float,
+    settings: FloatArray,
+    work: FloatArray,
     q_out: FloatArray,
 ) -> float:
     """One damped-least-squares step dq = Jᵀ(JJᵀ + λ²I)⁻¹ err, clamped; returns |err|.
 
     err stacks the position error (m) and the weighted rotation error, so a pose
-    counts as reached only when the tool also points the right way.
-
-    Compiled because numpy's per-call overhead on 6x6 problems costs more than the
-    arithmetic; `orientation_error` is the readable form of the rotation part.
+    counts as reached only when the tool also points the right way. settings holds
+    (rotation weight, λ², max step); work is a (6 + 6 + 3, max(6, n)) scratch array.
     """
     n = q.shape[0]
-    err = np.empty(6)
+    weight, damping2, max_step = settings[0], settings[1], settings[2]
+    J = work[:6, :n]
+    A = work[6:12, :6]
+    err = work[12, :6]
+    y = work[13, :6]
+    dq = work[14, :n]
     for i in range(3):
         err[i] = x_des[i] - x[i]
-    # 0.5 Σ_k R[:, k] x R_des[:, k]
+    # Rotation part: 0.5 Σ_k R[:, k] x R_des[:, k], the readable `orientation_error`.
     for i in range(3):
         j, k = (i + 1) % 3, (i + 2) % 3
         s = 0.0
-        for c in range(3):
-            s += R[j, c] * R_des[k, c] - R[k, c] * R_des[j, c]
+        for col in range(3):
+            s += R[j, col] * R_des[k, col] - R[k, col] * R_des[j, col]
         err[3 + i] = weight * 0.5 * s
-    J = np.empty((6, n))
     for i in range(3):
-        for c in range(n):
-            J[i, c] = jacp[i, dof0 + c]
-            J[3 + i, c] = weight * jacr[i, dof0 + c]
-    A = J @ J.T
+        for col in range(n):
+            J[i, col] = jacp[i, dof0 + col]
+            J[3 + i, col] = weight * jacr[i, dof0 + col]
     for i in range(6):
+        for j in range(i + 1):
+            s = 0.0
+            for col in range(n):
+                s += J[i, col] * J[j, col]
+            A[i, j] = s
         A[i, i] += damping2
-    y = np.linalg.solve(A, err)
-    dq = J.T @ y
+    cholesky_solve(A, err, y)
     big = 0.0
-    for c in range(n):
-        big = max(big, abs(dq[c]))
+    for col in range(n):
+        s = 0.0
+        for i in range(6):
+            s += J[i, col] * y[i]
+        dq[col] = s
+        big = max(big, abs(s))
     scale = max_step / big if big > max_step else 1.0
-    for c in range(n):
-        q_out[c] = q[c] + scale * dq[c]
     total = 0.0
     for i in range(6):
         total += err[i] ** 2
+    for col in range(n):
+        q_out[col] = q[col] + scale * dq[col]
     return np.sqrt(total)
 
 
@@ -102,9 +112,14 @@ class DampedLeastSquaresIK:
         self.qpos_slice = qpos_slice
         self.damping2 = damping**2
         self.rotation_weight = rotation_weight
+        self._settings = np.array([rotation_weight, damping**2, 0.2])
+        n = dof_slice.stop - dof_slice.start
+        self._work = np.zeros((15, max(6, n)))
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
         self.dof0 = int(dof_slice.start)
+        self._site_x = self.data.site_xpos[site_id]
+        self._site_R = self.data.site_xmat[site_id].reshape(3, 3)
 
     def forward(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Tool-tip position and rotation matrix at joint configuration q."""
@@ -137,19 +152,19 @@ class DampedLeastSquaresIK:
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_comPos(self.model, d)
         mujoco.mj_jacSite(self.model, d, self._jacp, self._jacr, self.site_id)
+        self._settings[2] = max_step
         return float(
             _dls_kernel(
                 self._jacp,
                 self._jacr,
-                d.site_xpos[self.site_id],
-                d.site_xmat[self.site_id].reshape(3, 3),
+                self._site_x,
+                self._site_R,
                 x_des,
                 R_des,
                 q,
                 self.dof0,
-                self.rotation_weight,
-                self.damping2,
-                max_step,
+                self._settings,
+                self._work,
                 q_out,
             )
         )

@@ -15,6 +15,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from core.control.linalg import cholesky_solve
+
 FloatArray = NDArray[np.float64]
 
 
@@ -65,66 +67,44 @@ class SPDGains:
     """Damping (Nm·s/rad)."""
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True)
 def _spd_kernel(
     M: FloatArray,
     c: FloatArray,
     q: FloatArray,
     qd: FloatArray,
     q_target: FloatArray,
-    kp: FloatArray,
-    b: FloatArray,
-    kd_dt: FloatArray,
-    limit: FloatArray,
+    params: FloatArray,
     gravity_compensation: bool,
-    A: FloatArray,
-    u: FloatArray,
-    y: FloatArray,
+    work: FloatArray,
     tau: FloatArray,
 ) -> None:
     """Eq 5-6 for n joints in one compiled call: u, then Cholesky of M + KdΔt, then τ.
 
-    M may be the full nv x nv mass matrix; the arm's block is its leading n x n,
-    since the arm is the first kinematic tree and no other tree couples to it.
+    params rows: Kp, KpΔt + Kd, KdΔt, torque limit. work is (n + 2, n): the matrix
+    M + KdΔt, then u, then q̈. M may be the full nv x nv mass matrix; the arm's block
+    is its leading n x n, since the arm is the first tree and nothing couples to it.
     """
     n = q.shape[0]
+    A = work[:n]
+    u = work[n]
+    qdd = work[n + 1]
+    kp, b, kd_dt, limit = params[0], params[1], params[2], params[3]
+    rhs = np.empty(n)
     for i in range(n):
         u[i] = kp[i] * (q_target[i] - q[i]) - b[i] * qd[i]
         for j in range(i + 1):
             A[i, j] = M[i, j]
         A[i, i] += kd_dt[i]
-    # In-place Cholesky A = L Lᵀ (lower triangle), then two triangular solves.
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= A[j, k] * A[j, k]
-        A[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            s = A[i, j]
-            for k in range(j):
-                s -= A[i, k] * A[j, k]
-            A[i, j] = s / A[j, j]
-    for i in range(n):
         # With the feedforward, c cancels in the equation of motion, so Eq 6 sees
         # no bias force; without it, Eq 6 is used as written.
-        s = u[i] if gravity_compensation else u[i] - c[i]
-        for k in range(i):
-            s -= A[i, k] * y[k]
-        y[i] = s / A[i, i]
-    for i in range(n - 1, -1, -1):
-        s = y[i]
-        for k in range(i + 1, n):
-            s -= A[k, i] * y[k]
-        y[i] = s / A[i, i]
+        rhs[i] = u[i] if gravity_compensation else u[i] - c[i]
+    cholesky_solve(A, rhs, qdd)
     for i in range(n):
-        t = u[i] - kd_dt[i] * y[i]
+        t = u[i] - kd_dt[i] * qdd[i]
         if gravity_compensation:
             t += c[i]
-        if t > limit[i]:
-            t = limit[i]
-        elif t < -limit[i]:
-            t = -limit[i]
-        tau[i] = t
+        tau[i] = min(max(t, -limit[i]), limit[i])
 
 
 class SPDController:
@@ -152,20 +132,17 @@ class SPDController:
             )
         self.n = n
         self.dt = dt
-        self.kp = gains.kp.astype(float).copy()
-        self.b = gains.kp * dt + gains.kd
-        self.kd_dt = gains.kd * dt
-        self.limit = torque_limit.astype(float).copy()
+        self.params = np.vstack(
+            (gains.kp, gains.kp * dt + gains.kd, gains.kd * dt, torque_limit)
+        ).astype(float)
         self.gravity_compensation = gravity_compensation
-        self._A = np.zeros((n, n))
-        self._u = np.zeros(n)
-        self._qdd = np.zeros(n)
+        self._work = np.zeros((n + 2, n))
         self.tau = np.zeros(n)
 
     @property
     def qdd(self) -> FloatArray:
         """The joint accelerations Eq 6 predicted at the last call."""
-        return self._qdd
+        return self._work[self.n + 1]
 
     def torque(
         self,
@@ -186,14 +163,9 @@ class SPDController:
             q,
             qd,
             q_target,
-            self.kp,
-            self.b,
-            self.kd_dt,
-            self.limit,
+            self.params,
             self.gravity_compensation,
-            self._A,
-            self._u,
-            self._qdd,
+            self._work,
             self.tau,
         )
         return self.tau
@@ -218,13 +190,8 @@ class SPDController:
             q,
             qd,
             q_target,
-            self.kp,
-            self.b,
-            self.kd_dt,
-            self.limit,
+            self.params,
             self.gravity_compensation,
-            self._A,
-            self._u,
-            self._qdd,
+            self._work,
             tau_out,
         )

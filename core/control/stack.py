@@ -105,27 +105,38 @@ class ControlStack:
         self.reset()
         return err
 
-    def physics_step(self) -> None:
-        """One 500 Hz step: current-state M and c from mj_step1, SPD, then mj_step2."""
-        m, d = self.scene.model, self.scene.data
-        mujoco.mj_step1(m, d)
-        mujoco.mj_fullM(m, d, self._M)
-        self._spd_update()
-        mujoco.mj_step2(m, d)
+    def physics_steps(self, n: int, ctrl_log: FloatArray | None = None, row: int = 0) -> None:
+        """n 500 Hz steps: current-state M and c from mj_step1, SPD, then mj_step2.
 
-    def tick(self, x0_next: FloatArray, log: bool = False) -> TickLog | None:
-        """Move the trajectory point to x0_next over one policy period."""
+        The hot loop of the stack: bound names, no allocation per step. `ctrl_log`
+        (rows from `row` on) records the torques applied, for replaying the run.
+        """
+        m, d = self.scene.model, self.scene.data
+        step1, step2, full_m = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_fullM
+        M, spd_update, ctrl = self._M, self._spd_update, self._ctrl
+        for i in range(n):
+            step1(m, d)
+            full_m(m, d, M)
+            spd_update()
+            if ctrl_log is not None:
+                ctrl_log[row + i] = ctrl
+            step2(m, d)
+
+    def tick(
+        self, x0_next: FloatArray, log: bool = False, ctrl_log: FloatArray | None = None
+    ) -> TickLog | None:
+        """Move the trajectory point to x0_next over one policy period.
+
+        `ctrl_log`, if given, is a (steps_per_tick, 6) array that receives the torques.
+        """
         cfg = self.config
-        scene, m, d = self.scene, self.scene.model, self.scene.data
+        scene = self.scene
         n_updates = self.steps_per_tick // cfg.decimation
         x0_start = self.x0.copy()
         delta = (np.asarray(x0_next, dtype=float) - x0_start) / n_updates
         fz = np.zeros(n_updates) if log else None
         contact_fz = np.zeros(n_updates) if log else None
-        # Hot loop: bound names, no allocation per physics step (see DESIGN notes).
-        step1, step2, full_m = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_fullM
-        M, q_target, x0, x_des = self._M, self.q_target, self.x0, self.x_des
-        spd_update = self._spd_update
+        q_target, x0, x_des = self.q_target, self.x0, self.x_des
         for k in range(n_updates):
             x0 += delta
             f_ext = scene.external_force()
@@ -138,11 +149,7 @@ class ControlStack:
             if fz is not None and contact_fz is not None:
                 fz[k] = f_ext[2]
                 contact_fz[k] = scene.tool_contact_force()[2]
-            for _ in range(cfg.decimation):
-                step1(m, d)
-                full_m(m, d, M)
-                spd_update()
-                step2(m, d)
+            self.physics_steps(cfg.decimation, ctrl_log, k * cfg.decimation)
         x0[:] = x0_next
         if fz is None or contact_fz is None:
             return None

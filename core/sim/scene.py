@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Literal
 
 import mujoco
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -98,11 +99,11 @@ def build_scene_xml(task: Task) -> str:
           contype="0" conaffinity="0"/>
     <geom name="desk" type="box" size="{hx} {hy} {hz}" pos="{dx} {dy} {top - hz}"
           material="desk" friction="0.6 0.005 0.0001" contype="1" conaffinity="1"/>
-    <site name="goal" pos="{dx} 0 {top + 0.001}" size="0.012" rgba="1 0.1 0.1 0.9"
-          type="sphere"/>
+    <site name="goal" pos="{dx} 0 {top + 0.001}" size="0.012"
+          rgba="1 0.1 0.1 {0.9 if task == "wipe" else 0}" type="sphere"/>
     <site name="target" pos="{dx} 0.1 {top + 0.0005}" size="0.02 0.0005"
           type="cylinder" rgba="0.1 0.8 0.2 {1 if task == "push" else 0}"/>
-    <camera name="desk_cam" pos="0.55 -1.25 1.45" xyaxes="1 0 0 0 0.55 0.835"/>
+    <camera name="desk_cam" pos="0.5 -0.95 1.30" xyaxes="1 0 0 0 0.447 0.894" fovy="50"/>
     <camera name="side_cam" pos="0.5 -1.4 1.0" xyaxes="1 0 0 0 0.1 1"/>
     {ur5e_body_xml(tool.xml, BASE_POS)}
     {cube}
@@ -122,6 +123,12 @@ def build_scene_xml(task: Task) -> str:
   </keyframe>
 </mujoco>
 """
+
+
+@numba.njit(cache=True)
+def _bias_minus_rotated(bias: FloatArray, R: FloatArray, f: FloatArray, out: FloatArray) -> None:
+    for i in range(3):
+        out[i] = bias[i] - (R[i, 0] * f[0] + R[i, 1] * f[1] + R[i, 2] * f[2])
 
 
 class Scene:
@@ -159,6 +166,9 @@ class Scene:
         self.desk_height = DESK_HEIGHT_DEFAULT
         self.cube_mass = CUBE_MASS_DEFAULT if task == "push" else 0.0
         self._force_bias = np.zeros(3)
+        # Views into MjData for the force path (valid for the data's lifetime).
+        self._force_site = self.data.sensordata[self.force_adr : self.force_adr + 3]
+        self._flange_R = self.data.site_xmat[self.flange_site].reshape(3, 3)
         self._contact_buf = np.zeros(6)
         self.reset_home()
         self.home_tool_xmat = self.tool_xmat.copy()
@@ -257,8 +267,11 @@ class Scene:
 
         The wrist's force on the tool balances weight, contact and inertia; with the
         weight tared off, contact pushing the tool up appears as a positive z force.
+        Computes bias - R·f_site in one compiled call: it runs at the admittance rate.
         """
-        return self._force_bias - self.flange_force_raw()
+        out = np.empty(3)
+        _bias_minus_rotated(self._force_bias, self._flange_R, self._force_site, out)
+        return out
 
     def tool_contact_force(self) -> FloatArray:
         """World-frame contact force on the tool from the desk and the cube (N)."""

@@ -1,0 +1,1 @@
+"""Benchmarks behind `coachlab bench ...` (each writes JSON)."""

@@ -1,0 +1,8 @@
+"""Suite-wide setup: headless rendering through EGL, before anything imports mujoco."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")

@@ -1,0 +1,92 @@
+"""The Gymnasium environments: registration, the env checker, seeding, expert P."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import core.sim  # noqa: F401  (registers the ids)
+from core.sim.envs import PushEnv, WipeEnv
+
+
+@pytest.mark.parametrize("env_id", ["CoachLab/Wipe-v0", "CoachLab/Push-v0"])
+def test_check_env_passes(env_id: str) -> None:
+    env = gym.make(env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+@pytest.mark.parametrize("env_cls", [WipeEnv, PushEnv])
+def test_seeded_resets_are_reproducible(env_cls: type[WipeEnv] | type[PushEnv]) -> None:
+    env = env_cls()
+    obs_a, _ = env.reset(seed=7)
+    traj_a = [env.step(env.expert_action())[0] for _ in range(5)]
+    obs_b, _ = env.reset(seed=7)
+    traj_b = [env.step(env.expert_action())[0] for _ in range(5)]
+    np.testing.assert_array_equal(obs_a, obs_b)
+    np.testing.assert_array_equal(np.array(traj_a), np.array(traj_b))
+    obs_c, _ = env.reset(seed=8)
+    assert not np.array_equal(obs_a, obs_c)
+
+
+def test_observation_carries_joint_state_pose_and_force() -> None:
+    env = WipeEnv()
+    obs, info = env.reset(seed=0, options={"desk_height": 0.78, "goal": (0.6, 0.1)})
+    np.testing.assert_allclose(obs[WipeEnv.OBS["q"]], env.scene.q)
+    np.testing.assert_allclose(obs[WipeEnv.OBS["tool_pos"]], env.scene.tool_pos)
+    np.testing.assert_allclose(obs[WipeEnv.OBS["goal"]], (0.6, 0.1))
+    assert info["desk_height"] == pytest.approx(0.78)
+    for _ in range(20):
+        obs, _, _, _, info = env.step(env.expert_action())
+    # Pressing: the measured z force in the observation agrees with the contact force.
+    assert obs[WipeEnv.OBS["force"]][2] == pytest.approx(info["contact_force"], rel=0.2, abs=1)
+    assert info["contact_force"] > 1.0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_wipe_expert_reaches_goal_in_the_safe_band(seed: int) -> None:
+    env = WipeEnv()
+    env.reset(seed=seed, options={"desk_height": float(np.linspace(0.76, 0.86, 4)[seed])})
+    bands, contacts = [], []
+    for _ in range(env.max_steps):
+        _, _, terminated, truncated, info = env.step(env.expert_action())
+        bands.append(info["in_band_fraction"])
+        contacts.append(info["contact_fraction"])
+        if terminated or truncated:
+            break
+    assert terminated and info["goal_distance"] < 0.015
+    assert np.mean(bands[5:]) > 0.9  # after the first ticks of lowering into contact
+
+
+def test_push_expert_moves_the_cube_to_the_target() -> None:
+    env = PushEnv()
+    successes = 0
+    for seed in range(4):
+        env.reset(seed=seed, options={"cube_mass": 0.3})
+        for _ in range(env.max_steps):
+            _, _, terminated, truncated, info = env.step(env.expert_action())
+            if terminated or truncated:
+                break
+        successes += int(info["is_success"])
+    assert successes >= 3
+
+
+def test_bad_reset_options_raise() -> None:
+    with pytest.raises(ValueError, match="desk_height"):
+        WipeEnv().reset(options={"desk_height": 1.5})
+    with pytest.raises(ValueError, match="out of reach"):
+        WipeEnv().reset(options={"goal": (2.0, 0.0)})
+    with pytest.raises(ValueError, match="cube_mass"):
+        PushEnv().reset(options={"cube_mass": 0.0})
+
+
+def test_render_rgb_array_frames() -> None:
+    """Real headless rendering (EGL, set up in conftest)."""
+    env = WipeEnv(render_mode="rgb_array", width=160, height=120)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame is not None and frame.shape == (120, 160, 3)
+    assert frame.std() > 5  # an actual image, not a blank buffer
+    env.close()

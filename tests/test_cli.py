@@ -1,0 +1,20 @@
+"""The command line reports bad input as a clear message and exit status 2."""
+
+from __future__ import annotations
+
+import pytest
+
+from core.cli import main
+
+
+def test_unknown_figure_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["experiment", "fig9", "--out", "x"])
+    assert exc.value.code == 2
+    assert "invalid choice" in capsys.readouterr().err
+
+
+def test_missing_out_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["bench", "sim"])
+    assert "--out" in capsys.readouterr().err
