@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 # name -> module exposing add_arguments(parser) and run(args) -> dict
@@ -24,7 +25,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         bench.set_defaults(func=_runner(module_name))
 
 
-def _runner(module_name: str):  # type: ignore[no-untyped-def]
+def _runner(module_name: str) -> Callable[[argparse.Namespace], int]:
     def _run(args: argparse.Namespace) -> int:
         result = importlib.import_module(module_name).run(args)
         args.out.parent.mkdir(parents=True, exist_ok=True)
