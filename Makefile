@@ -32,6 +32,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	mkdir -p results
 	$(BIN)/coachlab bench sim --out results/bench_sim.json
+	$(BIN)/coachlab bench render --out results/bench_render.json
 
 figures: $(STAMP)
 	$(BIN)/coachlab experiment fig6 --out results/fig6

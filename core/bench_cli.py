@@ -11,6 +11,7 @@ from pathlib import Path
 # name -> module exposing add_arguments(parser) and run(args) -> dict
 BENCHMARKS: dict[str, str] = {
     "sim": "core.bench.sim",
+    "render": "core.bench.render",
 }
 
 

@@ -1,0 +1,213 @@
+"""`ClipRenderer`: long-lived offscreen renderers, decorated frames, finished clips.
+
+Opening a `mujoco.Renderer` (an EGL context plus the model's GPU assets) costs
+about 0.2-0.5 s on llvmpipe, more than rendering a whole clip, so one is kept per
+(model, width, height) for the life of the ClipRenderer. Keep one ClipRenderer per
+worker thread: a GL context is current on one thread at a time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from core.render.camera import DEFAULT_CAMERA, CameraLike, resolve_camera
+from core.render.decor import GOAL_RGBA, GridDecor, add_disc, add_grid, tint_geom
+from core.render.encode import (
+    Clip,
+    ClipWriter,
+    Frame,
+    SpecKey,
+    check_fps,
+    check_size,
+    load_clip,
+    spec_digest,
+)
+from core.render.overlay import draw_force_bar, force_rgba
+from core.sim.scene import Scene
+
+DEFAULT_WIDTH, DEFAULT_HEIGHT = 320, 240
+DEFAULT_FPS = 20
+"""One frame per 20 Hz policy tick: clips play in real time."""
+DEFAULT_MSAA_SAMPLES = 0
+"""llvmpipe renders 320x240 ~2.5x faster without MSAA (4 samples is MuJoCo's default);
+the edges stay acceptable at clip sizes, and H.264 softens them anyway."""
+DEFAULT_SLICES = 12
+"""Cylinder/capsule tessellation (MuJoCo's default is 28): ~1.5x faster, links still round."""
+
+
+def measured_force(scene: Scene) -> float:
+    """The tool's contact force now (N): normal (z) for the sponge, magnitude for the pusher."""
+    f = scene.tool_contact_force()
+    return float(f[2]) if scene.task == "wipe" else float(np.linalg.norm(f))
+
+
+class ClipRenderer:
+    """Renders decorated frames of a `Scene` and turns them into content-addressed clips."""
+
+    def __init__(
+        self,
+        clip_dir: Path | str,
+        width: int = DEFAULT_WIDTH,
+        height: int = DEFAULT_HEIGHT,
+        fps: int = DEFAULT_FPS,
+        camera: CameraLike = DEFAULT_CAMERA,
+        *,
+        force_bar: bool = True,
+        tint_tool: bool = True,
+        crf: int = 23,
+        preset: str = "veryfast",
+        msaa_samples: int = DEFAULT_MSAA_SAMPLES,
+        slices: int = DEFAULT_SLICES,
+    ) -> None:
+        self.clip_dir = Path(clip_dir)
+        self.width, self.height = check_size(width, height)
+        self.fps = check_fps(fps)
+        self.camera = camera
+        self.force_bar = force_bar
+        self.tint_tool = tint_tool
+        self.crf = crf
+        self.preset = preset
+        if msaa_samples < 0 or slices < 3:
+            raise ValueError(f"msaa_samples={msaa_samples} must be >= 0 and slices={slices} >= 3")
+        self.msaa_samples = msaa_samples
+        self.slices = slices
+        self.renderers_created = 0
+        """How many GL renderers this object opened (reuse keeps it at one per model)."""
+        # id(model) -> (model, renderer): holding the model keeps its id from being reused.
+        self._renderers: dict[tuple[int, int, int], tuple[mujoco.MjModel, mujoco.Renderer]] = {}
+
+    # -- renderers --------------------------------------------------------------------
+    def renderer_for(self, model: mujoco.MjModel) -> mujoco.Renderer:
+        """The cached renderer for `model` at this size; opens one on first use."""
+        key = (id(model), self.width, self.height)
+        hit = self._renderers.get(key)
+        if hit is not None:
+            return hit[1]
+        vis = model.vis.global_
+        # The offscreen buffer must hold the frame; widen the model's if asked for more.
+        vis.offwidth = max(int(vis.offwidth), self.width)
+        vis.offheight = max(int(vis.offheight), self.height)
+        # Multisampling and tessellation are read once, when the GL context is made:
+        # set ours for the context only and leave the model as it was.
+        q = model.vis.quality
+        saved = (q.offsamples, q.numslices, q.numstacks)
+        q.offsamples, q.numslices, q.numstacks = (
+            self.msaa_samples,
+            self.slices,
+            max(4, self.slices * 2 // 3),
+        )
+        try:
+            renderer = mujoco.Renderer(model, self.height, self.width)
+        finally:
+            q.offsamples, q.numslices, q.numstacks = saved
+        self._renderers[key] = (model, renderer)
+        self.renderers_created += 1
+        return renderer
+
+    def release(self, model: mujoco.MjModel) -> None:
+        """Close the renderer of `model` (when its env is discarded)."""
+        hit = self._renderers.pop((id(model), self.width, self.height), None)
+        if hit is not None:
+            hit[1].close()
+
+    def close(self) -> None:
+        for _, renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+
+    def __enter__(self) -> ClipRenderer:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- frames -----------------------------------------------------------------------
+    def frame(
+        self,
+        scene: Scene,
+        *,
+        force: float | None = None,
+        nominal_force: float | None = None,
+        grid: GridDecor | None = None,
+        goal_xy: tuple[float, float] | None = None,
+        camera: CameraLike | None = None,
+    ) -> Frame:
+        """One decorated frame of the scene's current state (a new H x W x 3 uint8 array).
+
+        `force` (N) colours the tool and fills the force bar; by default it is read
+        from the contacts now. `grid` draws the cells; `goal_xy` a goal disc on the desk.
+        """
+        renderer = self.renderer_for(scene.model)
+        cam = resolve_camera(scene.model, self.camera if camera is None else camera)
+        renderer.update_scene(scene.data, camera=cam)
+        f = measured_force(scene) if force is None else float(force)
+        mj_scene = renderer.scene
+        if self.tint_tool:
+            tint_geom(mj_scene, scene.tool_geom, force_rgba(f))
+        if grid is not None:
+            add_grid(mj_scene, grid, scene.desk_height)
+        if goal_xy is not None:
+            add_disc(
+                mj_scene, (goal_xy[0], goal_xy[1], scene.desk_height + 0.003), 0.012, GOAL_RGBA
+            )
+        image: Frame = renderer.render()
+        if self.force_bar:
+            draw_force_bar(image, f, nominal_force)
+        return image
+
+    # -- clips ------------------------------------------------------------------------
+    def settings(self) -> dict[str, Any]:
+        """What changes the pixels besides the spec: part of every spec-keyed name."""
+        cam = self.camera
+        return {
+            "width": self.width,
+            "height": self.height,
+            "fps": self.fps,
+            "camera": cam if isinstance(cam, str) else cam.__dict__,
+            "force_bar": self.force_bar,
+            "tint_tool": self.tint_tool,
+            "crf": self.crf,
+            "preset": self.preset,
+            "msaa_samples": self.msaa_samples,
+            "slices": self.slices,
+        }
+
+    def key_for(self, spec_key: SpecKey) -> str:
+        return spec_digest(spec_key, self.settings())
+
+    def lookup(self, spec_key: SpecKey) -> Clip | None:
+        """The finished clip for `spec_key` if one is already on disk."""
+        return load_clip(self.clip_dir, self.key_for(spec_key))
+
+    def writer(self, spec_key: SpecKey | None = None, poster_index: int = 0) -> ClipWriter:
+        """A streaming writer; named by `spec_key` (with these settings) or by content."""
+        key = None if spec_key is None else self.key_for(spec_key)
+        return ClipWriter(
+            self.clip_dir,
+            self.width,
+            self.height,
+            self.fps,
+            key=key,
+            crf=self.crf,
+            preset=self.preset,
+            poster_index=poster_index,
+        )
+
+    def write_clip(
+        self, frames: Iterable[Frame], spec_key: SpecKey | None = None, poster_index: int = 0
+    ) -> Clip:
+        """Encode `frames` into `<clip_dir>/<key>.mp4`; ValueError for no or misshapen frames."""
+        with self.writer(spec_key, poster_index) as w:
+            w.extend(frames)
+            return w.finish()
