@@ -12,6 +12,9 @@ from typing import Literal
 
 Task = Literal["wipe", "push"]
 
+FORCE_DEVIATION_WEIGHT = 0.1
+"""Weight of the press-force deviation in a wipe clip's score (see `ClipOutcome`)."""
+
 
 @dataclass(frozen=True)
 class ClipOutcome:
@@ -22,12 +25,22 @@ class ClipOutcome:
     `final_distance`, the final cube-to-target distance in metres. `frame_scores`
     optionally splits the score over frames (e.g. in-band indicator / T), which
     lets a myopic teacher (B-Pref γ < 1) weight the end of the clip more.
+
+    `force_deviation` (wipe, optional) is the clip's mean |F_z - F_nominal| / F_nominal,
+    what a person reads off the on-screen force bar against its "nominal press"
+    mark. The safe band [1 N, 60 N] alone cannot tell a 1 cm error in the believed
+    desk height from the truth (5 N and 15 N are both in band), so when given it
+    lowers the score by FORCE_DEVIATION_WEIGHT · deviation: the band still
+    dominates (a clip out of band for 10 % of the time loses as much as one
+    pressing 100 % too hard), and between in-band clips the one pressing closer
+    to the nominal force wins.
     """
 
     task: Task
     contact_in_band_fraction: float | None = None
     final_distance: float | None = None
     frame_scores: tuple[float, ...] | None = None
+    force_deviation: float | None = None
 
     def __post_init__(self) -> None:
         if self.task == "wipe":
@@ -40,6 +53,12 @@ class ClipOutcome:
                 raise ValueError(f"push clip needs a finite final_distance >= 0 m, got {d}")
         else:
             raise ValueError(f"task must be 'wipe' or 'push', got {self.task!r}")
+        dev = self.force_deviation
+        if dev is not None and (self.task != "wipe" or not (math.isfinite(dev) and dev >= 0.0)):
+            raise ValueError(
+                f"force_deviation is for wipe clips and must be finite and >= 0, got {dev} "
+                f"on a {self.task!r} clip"
+            )
         if self.frame_scores is not None:
             if len(self.frame_scores) == 0 or not all(map(math.isfinite, self.frame_scores)):
                 raise ValueError(
@@ -49,10 +68,12 @@ class ClipOutcome:
 
     @property
     def score(self) -> float:
-        """Higher is better: the in-band fraction (wipe) or minus the final distance (push)."""
+        """Higher is better: the in-band fraction (wipe, minus the weighted force deviation
+        when given) or minus the final distance (push)."""
         if self.task == "wipe":
             assert self.contact_in_band_fraction is not None
-            return float(self.contact_in_band_fraction)
+            penalty = 0.0 if self.force_deviation is None else self.force_deviation
+            return float(self.contact_in_band_fraction) - FORCE_DEVIATION_WEIGHT * penalty
         assert self.final_distance is not None
         return -float(self.final_distance)
 

@@ -1,0 +1,85 @@
+"""Shared by fig4b and fig5: the models a preference experiment runs on, and output writers.
+
+Full runs load the checkpoints of `coachlab pretrain` (π_actual as the clip
+controller, SI, OSI). Quick runs never read `models/`: they train a small SI and
+OSI on the fly from the expert P's rollouts and use P as the clip controller
+(π_actual imitates P; its fidelity is measured separately), so tests are hermetic.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from core.policy.controller import ExpertController, LowLevelController
+from core.policy.learned import load_controller
+from core.policy.tasks import candidates_for, check_task
+from core.sysid.candidates import CandidateSet
+from core.sysid.checkpoints import load_osi, load_si
+from core.sysid.models import OSIModel, SIModel
+from core.sysid.slices import collect_si_dataset, slice_dim
+from core.sysid.training import PretrainConfig, pretrain_osi, pretrain_si
+
+
+@dataclass
+class SysidModels:
+    """What a preference experiment needs for one task."""
+
+    task: str
+    candidates: CandidateSet
+    controller: LowLevelController
+    si: SIModel
+    osi: OSIModel
+    source: str
+
+
+def experiment_models(
+    task: str, quick: bool, seed: int, models_dir: Path | None = None
+) -> SysidModels:
+    """Checkpoints (full) or tiny on-the-fly models (quick) for `task`."""
+    t = check_task(task)
+    torch.set_num_threads(1)
+    c = candidates_for(t)
+    if not quick:
+        return SysidModels(
+            t,
+            c,
+            load_controller(t, models_dir),
+            load_si(t, models_dir),
+            load_osi(t, models_dir),
+            "checkpoints",
+        )
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    x, y = collect_si_dataset(t, ExpertController(), c, 60 if t == "wipe" else 40, rng, stride=3)
+    cfg = PretrainConfig(epochs=15, batch_size=256, seed=seed)
+    si, osi = SIModel(slice_dim(t), len(c)), OSIModel(slice_dim(t))
+    pretrain_si(si, x, y, cfg)
+    pretrain_osi(osi, x, c.values[y], cfg)
+    return SysidModels(t, c, ExpertController(), si, osi, "quick: trained on the fly, expert clips")
+
+
+def write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+def write_summary(out: Path, summary: dict[str, Any]) -> None:
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt

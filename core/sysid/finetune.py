@@ -1,0 +1,275 @@
+"""Alg 2: fine-tune SI from preferences between clips of π_actual under candidate φ.
+
+One session has a true φ that the model never sees. Each step:
+1. sample N distinct candidates φ_i from Φ (`propose`),
+2. run the controller conditioned on each φ_i in the true environment, every
+   clip from the same start state (`run_clips`), summarised as a `ClipOutcome`
+   (what a person can see),
+3. ask a teacher which clip looks right,
+4. update SI with Eq 2 (N = 2) / Eq 3 (N > 2), or CE for the ablation, on the
+   session's own slices (`apply_preference`).
+
+`apply_preference` is the single-step update the web server calls with a stored
+answer; `PreferenceSession` wraps the loop for simulated teachers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from core.humans.base import PreferenceAnswer, PreferenceTeacher
+from core.humans.outcomes import ClipOutcome
+from core.policy.controller import LowLevelController
+from core.policy.tasks import TaskEnv, check_task, phi_option
+from core.sysid.candidates import CandidateSet
+from core.sysid.models import SIModel
+from core.sysid.training import FinetuneLoss, finetune_step
+
+FloatArray = NDArray[np.float64]
+Sampling = Literal["uniform", "belief"]
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """Hyper-parameters of Alg 2."""
+
+    num_shown: int = 2
+    """N, clips per query: 2 uses Eq 2, more uses Eq 3."""
+    p: float = 0.25
+    """Encourage percentage of Eq 2/3 (paper §5.3)."""
+    lr: float = 0.05
+    """SGD step size of one preference update (plain SGD: no optimiser state to store)."""
+    loss: FinetuneLoss = "soft"
+    """'soft' (Eq 2/3) or 'ce' (the standard cross-entropy ablation)."""
+    sampling: Sampling = "uniform"
+    """'uniform': φ_i drawn uniformly from Φ (Alg 2); 'belief': from the current SI belief."""
+    wipe_clip_ticks: int = 40
+    """Length of a wipe clip in policy ticks (2 s at 20 Hz)."""
+    push_clip_ticks: int = 90
+    """Length of a push clip (4.5 s), not stopped at success. Longer clips show less:
+    the soft contacts let the cube creep after the push until a wrong lead is undone."""
+
+    def __post_init__(self) -> None:
+        if self.num_shown < 2:
+            raise ValueError(f"a preference needs N >= 2 clips, got num_shown={self.num_shown}")
+        if not 0.0 <= self.p <= 1.0:
+            raise ValueError(f"encourage percentage p must be in [0, 1], got {self.p}")
+        if not self.lr > 0.0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.loss not in ("soft", "ce"):
+            raise ValueError(f"loss must be 'soft' or 'ce', got {self.loss!r}")
+        if self.sampling not in ("uniform", "belief"):
+            raise ValueError(f"sampling must be 'uniform' or 'belief', got {self.sampling!r}")
+        if self.wipe_clip_ticks < 1 or self.push_clip_ticks < 1:
+            raise ValueError(
+                f"clip lengths must be >= 1 tick, got {self.wipe_clip_ticks}, "
+                f"{self.push_clip_ticks}"
+            )
+
+
+def finetune_optimizer(model: SIModel, lr: float) -> torch.optim.Optimizer:
+    """Plain SGD over SI's weights: stateless, so a server can rebuild it per answer."""
+    return torch.optim.SGD(model.parameters(), lr=lr)
+
+
+def apply_preference(
+    model: SIModel,
+    slices: FloatArray | torch.Tensor,
+    shown: Sequence[int],
+    answer: PreferenceAnswer,
+    *,
+    loss: FinetuneLoss = "soft",
+    p: float = 0.25,
+    lr: float = 0.05,
+    optimizer: torch.optim.Optimizer | None = None,
+) -> float | None:
+    """One Alg 2 update of `model` from one answered query; the server's entry point.
+
+    `shown` are the candidate indices (into Φ) of the clips in the order shown,
+    `answer.choice` the position in `shown` the person picked. A tie or "can't
+    tell" carries no preference: nothing changes and None is returned. Otherwise
+    returns the loss value before the step.
+    """
+    n = len(shown)
+    if n < 2:
+        raise ValueError(f"a preference needs N >= 2 shown candidates, got shown={list(shown)}")
+    if len(set(shown)) != n:
+        raise ValueError(f"shown candidates must be distinct, got {list(shown)}")
+    bad = [i for i in shown if not 0 <= int(i) < model.num_candidates]
+    if bad:
+        raise ValueError(
+            f"shown candidates {bad} are not indices of the model's "
+            f"{model.num_candidates} candidates"
+        )
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"encourage percentage p must be in [0, 1], got {p}")
+    if not answer.is_choice:
+        return None
+    assert answer.choice is not None
+    if answer.choice >= n:
+        raise ValueError(
+            f"the answer picks clip {answer.choice}, but only {n} clips were shown "
+            f"(candidates {list(shown)})"
+        )
+    opt = optimizer if optimizer is not None else finetune_optimizer(model, lr)
+    return finetune_step(model, opt, slices, [int(i) for i in shown], answer.choice, loss, p)
+
+
+def apply_preferred_candidate(
+    model: SIModel,
+    slices: FloatArray | torch.Tensor,
+    shown: Sequence[int],
+    preferred: int,
+    **kwargs: object,
+) -> float | None:
+    """As `apply_preference`, naming the preferred *candidate index* instead of a position.
+
+    A preferred candidate that is not among `shown` is a ValueError naming both.
+    """
+    if preferred not in list(shown):
+        raise ValueError(f"preferred candidate {preferred} was not shown (shown={list(shown)})")
+    return apply_preference(
+        model,
+        slices,
+        shown,
+        PreferenceAnswer.choose(list(shown).index(preferred)),
+        **kwargs,  # type: ignore[arg-type]
+    )
+
+
+def run_clip(
+    env: TaskEnv,
+    controller: LowLevelController,
+    true_phi: float,
+    candidate: float,
+    seed: int,
+    ticks: int | None = None,
+) -> ClipOutcome:
+    """One preference clip: the controller believing `candidate` in the true env."""
+    task = check_task(env.task)
+    obs, info = env.reset(seed=seed, options={phi_option(task): true_phi})
+    n = ticks or env.max_steps
+    in_band = dev = 0.0
+    count = 0
+    frames: list[float] = []
+    if task == "wipe":
+        gains = env.stack.config.admittance.stiffness
+        nominal = float(gains[2]) * env.expert.press_depth
+    for _ in range(n):
+        obs, _, _, truncated, info = env.step(controller.action(env, obs, candidate))
+        count += 1
+        if task == "wipe":
+            in_band += info["in_band_fraction"]
+            dev += abs(info["contact_force"] - nominal) / nominal
+            frames.append(info["in_band_fraction"])
+        else:
+            frames.append(-info["cube_distance"])
+        if truncated:  # not `terminated`: a clip has a fixed length, so it shows where
+            break  # things come to rest (a push that is about to overshoot keeps going)
+    if task == "wipe":
+        return ClipOutcome(
+            "wipe",
+            contact_in_band_fraction=min(1.0, in_band / count),
+            force_deviation=dev / count,
+            frame_scores=tuple(f / count for f in frames),
+        )
+    return ClipOutcome(
+        "push", final_distance=float(info["cube_distance"]), frame_scores=tuple(frames)
+    )
+
+
+@dataclass
+class StepRecord:
+    """What one preference step showed, what the teacher said, and the estimate after."""
+
+    shown: list[int]
+    outcomes: list[ClipOutcome]
+    answer: PreferenceAnswer
+    loss: float | None
+    estimate: float
+
+
+@dataclass
+class PreferenceSession:
+    """Alg 2 for one session with hidden true φ: propose, run clips, ask, update.
+
+    `slices` are the session's own trajectory slices (what SI estimates from);
+    `controller` is π_actual (or P). The model is updated in place.
+    """
+
+    model: SIModel
+    candidates: CandidateSet
+    env: TaskEnv
+    controller: LowLevelController
+    true_phi: float
+    slices: FloatArray
+    cfg: FinetuneConfig = field(default_factory=FinetuneConfig)
+    history: list[StepRecord] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if len(self.candidates) != self.model.num_candidates:
+            raise ValueError(
+                f"model predicts over {self.model.num_candidates} candidates, "
+                f"got {self.candidates!r}"
+            )
+        if self.cfg.num_shown > len(self.candidates):
+            raise ValueError(
+                f"cannot show {self.cfg.num_shown} distinct candidates out of "
+                f"{len(self.candidates)}"
+            )
+        self._optimizer = finetune_optimizer(self.model, self.cfg.lr)
+
+    def estimate(self) -> float:
+        """SI's current point estimate of φ from the session's slices."""
+        return self.model.estimate(self.slices, self.candidates)
+
+    def belief(self) -> FloatArray:
+        with torch.no_grad():
+            return self.model.session_distribution(self.slices)[0].double().numpy()
+
+    def propose(self, rng: np.random.Generator) -> list[int]:
+        """Alg 2 line 2: N distinct candidate indices, uniformly or from the belief."""
+        k, n = len(self.candidates), self.cfg.num_shown
+        if self.cfg.sampling == "uniform":
+            return [int(i) for i in rng.choice(k, size=n, replace=False)]
+        probs = self.belief() + 1e-6
+        return [int(i) for i in rng.choice(k, size=n, replace=False, p=probs / probs.sum())]
+
+    def run_clips(self, shown: Sequence[int], seed: int) -> list[ClipOutcome]:
+        """Alg 2 line 2-3: one clip per shown candidate, all from the same start (seed)."""
+        ticks = self.cfg.wipe_clip_ticks if self.env.task == "wipe" else self.cfg.push_clip_ticks
+        return [
+            run_clip(
+                self.env,
+                self.controller,
+                self.true_phi,
+                float(self.candidates.values[i]),
+                seed,
+                ticks,
+            )
+            for i in shown
+        ]
+
+    def step(self, teacher: PreferenceTeacher, rng: np.random.Generator) -> StepRecord:
+        """One full Alg 2 iteration with a simulated teacher."""
+        shown = self.propose(rng)
+        outcomes = self.run_clips(shown, int(rng.integers(2**31 - 1)))
+        answer = teacher.prefer(outcomes, rng)
+        loss = apply_preference(
+            self.model,
+            self.slices,
+            shown,
+            answer,
+            loss=self.cfg.loss,
+            p=self.cfg.p,
+            optimizer=self._optimizer,
+        )
+        record = StepRecord(shown, outcomes, answer, loss, self.estimate())
+        self.history.append(record)
+        return record

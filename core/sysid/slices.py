@@ -1,0 +1,116 @@
+"""Trajectory slices τ = (s_{t-h}, a_{t-h}, ..., s_{t-1}, a_{t-1}) for SI/OSI (paper §4.2).
+
+Which parts of the observation go in a slice decides whether φ is identifiable:
+- Wipe (desk height): tool-tip position, bias-corrected tool force and the
+  commanded x_0. In contact the tool's height and the measured force against
+  the commanded x_0 (admittance K_z·(x_d - x_0) = F) reveal where the desk is.
+- Push (cube mass): the same plus the cube's position. While pushing, the
+  force on the tool is the cube's friction μ·m·g, and the cube's motion
+  against the pusher's shows how hard it is to move.
+Joint angles are left out: they repeat the tool pose and make the input larger.
+The action a_t is the normalised x_0 velocity the controller commanded.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.policy.controller import LowLevelController
+from core.policy.tasks import TaskEnv, check_task, make_env, phi_option
+from core.sim.envs import PushEnv, WipeEnv
+from core.sysid.candidates import CandidateSet
+
+FloatArray = NDArray[np.float64]
+HISTORY = 3
+"""h, the number of (state, action) pairs per slice (paper §5.3)."""
+
+
+def slice_state(task: str, obs: FloatArray) -> FloatArray:
+    """The observation parts a slice keeps for `task` (see the module docstring)."""
+    if check_task(task) == "wipe":
+        s = WipeEnv.OBS
+        return np.concatenate((obs[s["tool_pos"]], obs[s["force"]], obs[s["x0"]]))
+    s = PushEnv.OBS
+    return np.concatenate((obs[s["tool_pos"]], obs[s["force"]], obs[s["x0"]], obs[s["cube_pos"]]))
+
+
+def state_dim(task: str) -> int:
+    return 9 if check_task(task) == "wipe" else 12
+
+
+def slice_dim(task: str, h: int = HISTORY) -> int:
+    """Input size of SI/OSI for `task`: h · (state + 3 action values)."""
+    return h * (state_dim(task) + 3)
+
+
+def make_slices(states: FloatArray, actions: FloatArray, h: int = HISTORY) -> FloatArray:
+    """Stack every window of h consecutive (state, action) pairs: (T-h+1, h·(S+3))."""
+    s, a = np.asarray(states, dtype=np.float64), np.asarray(actions, dtype=np.float64)
+    if s.ndim != 2 or a.ndim != 2 or a.shape[1] != 3 or s.shape[0] != a.shape[0]:
+        raise ValueError(f"need states (T, S) and actions (T, 3), got {s.shape} and {a.shape}")
+    if h < 1:
+        raise ValueError(f"h must be >= 1, got {h}")
+    pairs = np.hstack((s, a))
+    t = pairs.shape[0]
+    if t < h:
+        return np.zeros((0, h * pairs.shape[1]))
+    return np.stack([pairs[i : i + h].reshape(-1) for i in range(t - h + 1)])
+
+
+def rollout_slices(
+    env: TaskEnv,
+    controller: LowLevelController,
+    phi: float,
+    belief: float,
+    seed: int,
+    ticks: int | None = None,
+    options: dict[str, object] | None = None,
+    h: int = HISTORY,
+) -> FloatArray:
+    """Slices of one episode in an env with φ = `phi`, the controller believing `belief`."""
+    task = check_task(env.task)
+    obs, _ = env.reset(seed=seed, options={**(options or {}), phi_option(task): phi})
+    states, actions = [], []
+    for _ in range(ticks or env.max_steps):
+        a = controller.action(env, obs, belief)
+        states.append(slice_state(task, obs))
+        actions.append(np.asarray(a, dtype=np.float64))
+        obs, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            break
+    return make_slices(np.array(states), np.array(actions), h)
+
+
+def collect_si_dataset(
+    task: str,
+    controller: LowLevelController,
+    candidates: CandidateSet,
+    episodes: int,
+    rng: np.random.Generator,
+    belief_mismatch: float = 0.5,
+    stride: int = 2,
+) -> tuple[FloatArray, NDArray[np.int64]]:
+    """D = {(τ_i, φ_i)}: slices from `episodes` rollouts with φ drawn uniformly from Φ.
+
+    The controller believes the true φ, or (with probability `belief_mismatch`) a
+    random candidate, as it will while a session's belief is still wrong. Every
+    `stride`-th slice is kept. Returns (slices (N, D), candidate indices (N,)).
+    """
+    if episodes < 1 or stride < 1:
+        raise ValueError(f"need episodes >= 1 and stride >= 1, got {episodes}, {stride}")
+    env = make_env(task)
+    xs, ys = [], []
+    for _ in range(episodes):
+        k = int(rng.integers(len(candidates)))
+        phi = float(candidates.values[k])
+        belief = (
+            float(candidates.values[rng.integers(len(candidates))])
+            if rng.random() < belief_mismatch
+            else phi
+        )
+        x = rollout_slices(env, controller, phi, belief, int(rng.integers(2**31 - 1)))[::stride]
+        xs.append(x)
+        ys.append(np.full(x.shape[0], k, dtype=np.int64))
+    env.close()
+    return np.concatenate(xs), np.concatenate(ys)

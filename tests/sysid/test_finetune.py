@@ -1,0 +1,105 @@
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from core.humans.base import PreferenceAnswer
+from core.humans.outcomes import ClipOutcome
+from core.humans.preference import ScriptedPreferenceTeacher
+from core.policy.controller import ExpertController
+from core.policy.tasks import candidates_for, make_env
+from core.sysid.finetune import (
+    FinetuneConfig,
+    PreferenceSession,
+    apply_preference,
+    apply_preferred_candidate,
+    run_clip,
+)
+from core.sysid.models import SIModel
+from core.sysid.slices import make_slices, rollout_slices, slice_dim
+
+
+def model() -> SIModel:
+    torch.manual_seed(0)
+    return SIModel(4, 5, hidden=(8,))
+
+
+X = np.random.default_rng(0).normal(size=(6, 4))
+
+
+def test_preference_naming_a_clip_not_shown_is_rejected() -> None:
+    with pytest.raises(ValueError, match=r"clip 2.*only 2 clips.*\[0, 3\]"):
+        apply_preference(model(), X, [0, 3], PreferenceAnswer.choose(2))
+    with pytest.raises(ValueError, match=r"candidate 4 was not shown \(shown=\[0, 3\]\)"):
+        apply_preferred_candidate(model(), X, [0, 3], 4)
+
+
+def test_bad_p_and_too_few_candidates_name_the_values() -> None:
+    with pytest.raises(ValueError, match=r"1\.5"):
+        apply_preference(model(), X, [0, 3], PreferenceAnswer.choose(0), p=1.5)
+    with pytest.raises(ValueError, match=r"N >= 2.*\[1\]"):
+        apply_preference(model(), X, [1], PreferenceAnswer.choose(0))
+    with pytest.raises(ValueError, match="num_shown=1"):
+        FinetuneConfig(num_shown=1)
+    with pytest.raises(ValueError, match=r"-0\.1"):
+        FinetuneConfig(p=-0.1)
+
+
+def test_tie_and_cant_tell_leave_the_model_unchanged() -> None:
+    m = model()
+    before = copy.deepcopy(m.state_dict())
+    assert apply_preference(m, X, [0, 1], PreferenceAnswer.tie()) is None
+    assert apply_preference(m, X, [0, 1], PreferenceAnswer.cant_tell()) is None
+    for k, v in m.state_dict().items():
+        assert torch.equal(v, before[k])
+
+
+@pytest.mark.parametrize("loss", ["soft", "ce"])
+def test_a_preference_moves_belief_toward_the_chosen(loss: str) -> None:
+    m = model()
+    d0 = m.session_distribution(X)[0].detach()
+    apply_preference(m, X, [1, 3], PreferenceAnswer.choose(1), loss=loss, lr=0.5)  # type: ignore[arg-type]
+    d1 = m.session_distribution(X)[0].detach()
+    assert d1[3] > d0[3] and d1[1] < d0[1]
+
+
+def test_make_slices_shape_and_check() -> None:
+    s = make_slices(np.zeros((5, 9)), np.ones((5, 3)))
+    assert s.shape == (3, 36)
+    with pytest.raises(ValueError, match=r"\(5, 9\).*\(4, 3\)"):
+        make_slices(np.zeros((5, 9)), np.ones((4, 3)))
+
+
+def test_wipe_clip_scores_peak_at_the_true_height() -> None:
+    env = make_env("wipe")
+    c = candidates_for("wipe")
+    scores = [
+        run_clip(env, ExpertController(), 0.80, float(v), seed=1, ticks=30).score for v in c.values
+    ]
+    assert int(np.argmax(scores)) == c.index_of(0.80)
+    assert scores[c.index_of(0.79)] > scores[c.index_of(0.77)]
+
+
+def test_force_deviation_breaks_in_band_ties() -> None:
+    near = ClipOutcome("wipe", contact_in_band_fraction=1.0, force_deviation=0.1)
+    far = ClipOutcome("wipe", contact_in_band_fraction=1.0, force_deviation=0.5)
+    assert near.score > far.score
+    with pytest.raises(ValueError, match="force_deviation"):
+        ClipOutcome("push", final_distance=0.1, force_deviation=0.1)
+
+
+def test_session_with_a_perfect_teacher_improves_a_wrong_belief() -> None:
+    env = make_env("wipe")
+    c = candidates_for("wipe")
+    m = SIModel(slice_dim("wipe"), len(c), hidden=(16,))
+    slices = rollout_slices(env, ExpertController(), 0.84, 0.81, seed=0)
+    session = PreferenceSession(
+        m, c, env, ExpertController(), 0.84, slices, FinetuneConfig(lr=1.0, sampling="belief")
+    )
+    first = abs(session.estimate() - 0.84)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        session.step(ScriptedPreferenceTeacher(0.0), rng)
+    assert abs(session.estimate() - 0.84) < first
+    assert len(session.history) == 10
