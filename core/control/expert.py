@@ -35,6 +35,10 @@ class ExpertConfig:
     """Push: tool-tip height above the desk while repositioning (m)."""
     push_stiffness: float = 100.0
     """Push: the admittance stiffness in xy (N/m), for the expert's lag compensation."""
+    push_speed: float = 0.15
+    """Push: speed limit of x_0 while pushing the cube (m/s); slow keeps it quasi-static."""
+    push_friction: float = CUBE_FRICTION
+    """Push: friction coefficient the lag compensation assumes (cube on desk)."""
 
 
 def _toward(x0: FloatArray, target: FloatArray, cfg: ExpertConfig) -> FloatArray:
@@ -96,14 +100,33 @@ def push_expert_velocity(
         lateral < 0.012 or (touching and lateral < CUBE_SIZE / 2 - 0.005)
     )
     lowered = tool_pos[2] < low + 0.015
+    lag = cfg.push_friction * cube_mass * GRAVITY / cfg.push_stiffness
+    stroke_end = lag - contact_offset
+    """Where x_0 ends a stroke, along the push line past the target: the tool then lags
+    it by the true μ·m·g/K, so the cube stops at target + (believed - true lag)."""
+    rel_tc = cube_pos[:2] - tool_pos[:2]
+    r = float(np.linalg.norm(rel_tc))
+    if lowered and r > 1e-6 and abs(r - contact_offset) < 0.012:
+        # Touching the cube: near the end of a stroke follow the push line (tool → cube),
+        # which, unlike cube → target, does not flip when the cube passes the target.
+        up = rel_tc / r
+        ahead = float((target_xy - cube_pos[:2]) @ up)
+        off_line = abs(float((target_xy - tool_pos[:2]) @ np.array([-up[1], up[0]])))
+        if ahead < 0.06 and off_line < 0.02:
+            s = float((x0[:2] - target_xy) @ up)
+            if s >= stroke_end - 0.002:
+                return np.zeros(3)  # stroke done: the pusher stops
+            final = target_xy + up * stroke_end
+            v = _toward(x0, np.array([final[0], final[1], low]), cfg)
+            speed = float(np.linalg.norm(v))
+            return v if speed <= cfg.push_speed else v * (cfg.push_speed / speed)
     if aligned and lowered:
-        lag = CUBE_FRICTION * cube_mass * GRAVITY / cfg.push_stiffness
-        final = target_xy - u * (contact_offset - lag)
+        final = target_xy + u * stroke_end
         v = _toward(x0, np.array([final[0], final[1], low]), cfg)
         # Steer back onto the cube-target line through the cube's centre.
         v[:2] -= normal * float(np.clip(cfg.approach_gain * signed_lateral, -0.05, 0.05))
         speed = float(np.linalg.norm(v))
-        return v if speed <= cfg.max_speed else v * (cfg.max_speed / speed)
+        return v if speed <= cfg.push_speed else v * (cfg.push_speed / speed)
     near_behind = float(np.linalg.norm(tool_pos[:2] - behind)) < 0.01
     if near_behind or (aligned and tool_pos[2] < high + 0.01):
         return _toward(x0, np.array([behind[0], behind[1], low]), cfg)

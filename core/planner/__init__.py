@@ -10,7 +10,13 @@ from core.planner.grid import (
     GridWorld,
     Move,
 )
+from core.planner.online import PlannedMove, apply_feedback_row, plan_next_move
 from core.planner.policy import SoftmaxPolicy
+
+# The simulation-backed parts import MuJoCo/torch, so they are not re-exported here:
+#   core.planner.abstract_env   AbstractEnv, AbstractEnvConfig, controller_by_name
+#   core.planner.hierarchical   HierarchicalConfig, train_hierarchical
+#   core.planner.flat_baseline  FlatConfig, FlatWipeTask, train_flat
 
 __all__ = [
     "WIPE_REGION_X",
@@ -22,6 +28,9 @@ __all__ = [
     "GridTransition",
     "GridWorld",
     "Move",
+    "PlannedMove",
     "SoftmaxPolicy",
+    "apply_feedback_row",
     "coach_update",
+    "plan_next_move",
 ]

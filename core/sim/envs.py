@@ -55,12 +55,16 @@ def wipe_stack_config() -> StackConfig:
 
 
 def push_stack_config(expert: ExpertConfig) -> StackConfig:
-    """Compliant in xy: the pusher lags the cube's friction by μ·m·g / K_d."""
+    """Compliant in xy: the pusher lags the cube's friction by μ·m·g / K_d.
+
+    Damping is critical for the 2 kg desired inertia, D = 2·sqrt(K·M).
+    """
     k = expert.push_stiffness
+    d = 2.0 * float(np.sqrt(k * 2.0))
     return StackConfig(
         admittance=AdmittanceGains(
             mass=np.array([2.0, 2.0, 2.0]),
-            damping=np.array([40.0, 40.0, 120.0]),
+            damping=np.array([d, d, 120.0]),
             stiffness=np.array([k, k, np.inf]),
         )
     )

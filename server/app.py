@@ -1,0 +1,64 @@
+"""The FastAPI application: `create_app(settings)` wires the store and the routes."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.db import make_engine, make_session_factory
+from server.routes import clips, pages, participant, research, studies
+from server.schemas import HealthPublic
+from server.settings import Settings, get_settings
+
+VERSION = "0.1.0"
+
+
+def create_app(
+    settings: Settings | None = None, session_factory: sessionmaker[Session] | None = None
+) -> FastAPI:
+    settings = settings or get_settings()
+    app = FastAPI(
+        title="CoachLab",
+        version=VERSION,
+        description="Teach a simulated UR5e with feedback (COACH) and preferences (SI).",
+    )
+    app.state.settings = settings
+    app.state.session_factory = session_factory or make_session_factory(make_engine(settings))
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["*"],
+            allow_headers=["*"],
+        )
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+        reasons: list[dict[str, Any]] = []
+        for e in exc.errors():
+            loc = ".".join(str(p) for p in e.get("loc", ()))
+            reasons.append({"loc": loc, "msg": e.get("msg"), "type": e.get("type")})
+        return JSONResponse({"detail": reasons}, status_code=422)
+
+    api = APIRouter(prefix="/api/v1")
+    api.include_router(studies.router)
+    api.include_router(participant.router)
+    api.include_router(research.router)
+    api.include_router(clips.router)
+
+    @api.get("/health", response_model=HealthPublic, tags=["meta"])
+    def health() -> HealthPublic:
+        return HealthPublic(
+            status="ok", database=settings.database_url.split(":")[0], version=VERSION
+        )
+
+    app.include_router(api)
+    app.include_router(pages.router)
+    app.mount("/static", StaticFiles(directory=pages.WEB_DIR), name="static")
+    return app

@@ -1,0 +1,106 @@
+"""Start a real `coachlab serve` subprocess on a free loopback port with a fresh database."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@dataclass
+class Served:
+    url: str
+    token: str
+    root: Path
+    log: Path
+
+    def client(self) -> httpx.Client:
+        return httpx.Client(
+            base_url=self.url, timeout=30.0, headers={"Authorization": f"Bearer {self.token}"}
+        )
+
+    def create_study(self, body: dict[str, Any]) -> str:
+        with self.client() as c:
+            r = c.post("/api/v1/studies", json=body)
+            r.raise_for_status()
+            sid: str = r.json()["id"]
+            return sid
+
+
+@contextmanager
+def serve_subprocess(
+    root: Path | None = None, token: str = "harness-researcher-token", startup_s: float = 60.0
+) -> Iterator[Served]:
+    tmp = None
+    if root is None:
+        tmp = tempfile.TemporaryDirectory(prefix="coachlab-")
+        root = Path(tmp.name)
+    port = free_port()
+    env = {
+        **os.environ,
+        "COACHLAB_ENVIRONMENT": "test",
+        "COACHLAB_RESEARCHER_TOKEN": token,
+        "COACHLAB_DATA_DIR": str(root / "data"),
+        "COACHLAB_DATABASE_URL": f"sqlite:///{root / 'data' / 'coachlab.db'}",
+        "COACHLAB_MODELS_DIR": str(root / "models"),
+        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+    }
+    log = root / "serve.log"
+    with log.open("w") as out:
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "core.cli",
+                "serve",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--no-pretrain",
+            ],
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + startup_s
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError(f"coachlab serve exited {proc.returncode}:\n{log.read_text()}")
+            try:
+                if httpx.get(f"{url}/api/v1/health", timeout=1.0).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"coachlab serve did not start:\n{log.read_text()}")
+            time.sleep(0.2)
+        yield Served(url, token, root, log)
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        if tmp is not None:
+            tmp.cleanup()

@@ -1,0 +1,233 @@
+"""The store: studies, participants, sessions, queries, clips, answers, model versions, jobs.
+
+Ids are random hex strings (public, unguessable) except for jobs and model
+versions, which are ordered integers. Every participant-visible row belongs to
+exactly one session; every model version names the answer that produced it.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    String,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+from server.security import new_id
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class Base(DeclarativeBase):
+    type_annotation_map = {  # noqa: RUF012
+        dict[str, Any]: JSON,
+        list[Any]: JSON,
+        datetime: DateTime(timezone=True),
+    }
+
+
+class Researcher(Base):
+    __tablename__ = "researchers"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    name: Mapped[str] = mapped_column(String(200))
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Study(Base):
+    __tablename__ = "studies"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    owner_id: Mapped[str] = mapped_column(ForeignKey("researchers.id"), index=True)
+    name: Mapped[str] = mapped_column(String(200))
+    task: Mapped[str] = mapped_column(String(16))
+    mode: Mapped[str] = mapped_column(String(16))
+    config: Mapped[dict[str, Any]]
+    """The validated StudyCreate settings (grid, Φ, N, p, true φ rule, budget, ...)."""
+    is_demo: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    sessions: Mapped[list[StudySession]] = relationship(back_populates="study")
+
+
+class Participant(Base):
+    __tablename__ = "participants"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    study_id: Mapped[str] = mapped_column(ForeignKey("studies.id"), index=True)
+    external_id: Mapped[str | None] = mapped_column(String(200))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class StudySession(Base):
+    """One participant's run through a study, with its hidden ground truth."""
+
+    __tablename__ = "sessions"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    study_id: Mapped[str] = mapped_column(ForeignKey("studies.id"), index=True)
+    participant_id: Mapped[str] = mapped_column(ForeignKey("participants.id"))
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    status: Mapped[str] = mapped_column(String(16), default="active")
+    """active | complete"""
+    seed: Mapped[int] = mapped_column(Integer)
+    true_phi: Mapped[float | None] = mapped_column(Float)
+    """Hidden from participants; exposed to researchers (and the simulator)."""
+    controller: Mapped[str] = mapped_column(String(120))
+    """What runs the arm: 'pi_actual' or 'expert (...)'."""
+    state: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    """Progress bookkeeping (episodes, coverage per episode, SI errors), JSON."""
+    probe_slices: Mapped[bytes | None] = mapped_column(LargeBinary)
+    """npy bytes: the session's fixed slices that SI estimates are read from."""
+    answered: Mapped[int] = mapped_column(Integer, default=0)
+    completion_code: Mapped[str | None] = mapped_column(String(32))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    completed_at: Mapped[datetime | None]
+
+    study: Mapped[Study] = relationship(back_populates="sessions")
+
+
+class Query(Base):
+    """Something shown to a participant: a feedback step or an N-way preference.
+
+    Feedback queries are rendered speculatively (one per possible move, status
+    'speculative') before the previous answer arrives; the COACH update picks one,
+    which becomes 'ready' with the model version that planned it.
+    """
+
+    __tablename__ = "queries"
+    __table_args__ = (
+        Index("ix_queries_session_seq", "session_id", "seq"),
+        UniqueConstraint("session_id", "seq", "branch", name="uq_queries_session_seq_branch"),
+    )
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id"), index=True)
+    seq: Mapped[int] = mapped_column(Integer)
+    """Position in the session (0-based); speculative siblings share it."""
+    branch: Mapped[int] = mapped_column(Integer, default=-1)
+    """Feedback: the move (0..3) this query executes; preference: -1."""
+    kind: Mapped[str] = mapped_column(String(16))
+    """feedback | preference"""
+    status: Mapped[str] = mapped_column(String(16))
+    """speculative | rendering | ready | answered | discarded"""
+    model_version_id: Mapped[int | None] = mapped_column(Integer, index=True)
+    """The model version that planned (feedback) or proposed (preference) this query.
+    No FK: queries, answers and model versions refer to each other."""
+    payload: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    """What the participant sees besides clips (grid view, planned move, N)."""
+    truth: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    """Hidden: step outcome / clip outcomes that simulated teachers judge."""
+    sim_state: Mapped[bytes | None] = mapped_column(LargeBinary)
+    """Feedback: the simulation snapshot after this step (mj_getState + stack), to resume."""
+    slices: Mapped[bytes | None] = mapped_column(LargeBinary)
+    """Preference: npy bytes of the trajectory slices from this query's rollouts."""
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    ready_at: Mapped[datetime | None]
+    served_at: Mapped[datetime | None]
+    render_s: Mapped[float | None] = mapped_column(Float)
+
+    clips: Mapped[list[Clip]] = relationship(order_by="Clip.position", lazy="selectin")
+
+
+class Clip(Base):
+    """A rendered MP4 of a query, stored content-addressed under clips_dir/<sha[:2]>/<sha>.mp4."""
+
+    __tablename__ = "clips"
+    __table_args__ = (UniqueConstraint("query_id", "position", name="uq_clips_query_position"),)
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    query_id: Mapped[str] = mapped_column(ForeignKey("queries.id"), index=True)
+    position: Mapped[int] = mapped_column(Integer)
+    sha256: Mapped[str] = mapped_column(String(64), index=True)
+    size: Mapped[int] = mapped_column(Integer)
+    frames: Mapped[int] = mapped_column(Integer)
+    fps: Mapped[float] = mapped_column(Float)
+    width: Mapped[int] = mapped_column(Integer)
+    height: Mapped[int] = mapped_column(Integer)
+    candidate_index: Mapped[int | None] = mapped_column(Integer)
+    """Preference clips: the index into Φ the controller believed (hidden from participants)."""
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Answer(Base):
+    """One acknowledged answer; `id` is the client's answer id (idempotent retries)."""
+
+    __tablename__ = "answers"
+
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    query_id: Mapped[str] = mapped_column(ForeignKey("queries.id"), unique=True)
+    session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id"), index=True)
+    kind: Mapped[str] = mapped_column(String(16))
+    """feedback | choice | tie | cant_tell"""
+    feedback: Mapped[int | None] = mapped_column(Integer)
+    choice: Mapped[int | None] = mapped_column(Integer)
+    """Position of the chosen clip in the query."""
+    clip_id: Mapped[str | None] = mapped_column(String(32))
+    shown_at: Mapped[datetime | None]
+    answered_at: Mapped[datetime | None]
+    """Client clock, as reported."""
+    playback_position_s: Mapped[float | None] = mapped_column(Float)
+    received_at: Mapped[datetime] = mapped_column(default=utcnow)
+    model_version_before_id: Mapped[int | None] = mapped_column(Integer)
+    """The version the query was planned with (no FK, see Query.model_version_id)."""
+    applied_at: Mapped[datetime | None]
+
+
+class ModelVersion(Base):
+    """π_abstract θ (kind 'coach', JSON) or SI weights (kind 'si', torch bytes) of a session."""
+
+    __tablename__ = "model_versions"
+    __table_args__ = (
+        UniqueConstraint("session_id", "kind", "number", name="uq_model_versions_number"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id"), index=True)
+    kind: Mapped[str] = mapped_column(String(8))
+    number: Mapped[int] = mapped_column(Integer)
+    parent_id: Mapped[int | None] = mapped_column(ForeignKey("model_versions.id"))
+    answer_id: Mapped[str | None] = mapped_column(ForeignKey("answers.id"), unique=True)
+    """The answer whose update produced this version (None for the initial one)."""
+    params: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    """COACH: SoftmaxPolicy.to_dict() (+ trace); SI: estimate, belief."""
+    weights: Mapped[bytes | None] = mapped_column(LargeBinary)
+    """SI: torch.save(SIModel.to_checkpoint()) bytes."""
+    estimate: Mapped[float | None] = mapped_column(Float)
+    loss: Mapped[float | None] = mapped_column(Float)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Job(Base):
+    """Work for a worker: render | coach | sysid. Claimed atomically, applied once."""
+
+    __tablename__ = "jobs"
+    __table_args__ = (Index("ix_jobs_claim", "kind", "status", "id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    kind: Mapped[str] = mapped_column(String(16))
+    session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id"), index=True)
+    dedupe_key: Mapped[str] = mapped_column(String(200), unique=True)
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    """queued | running | done | failed"""
+    payload: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    claimed_by: Mapped[str | None] = mapped_column(String(64))
+    claimed_at: Mapped[datetime | None]
+    finished_at: Mapped[datetime | None]
+    error: Mapped[str | None] = mapped_column(String(2000))
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)

@@ -1,0 +1,38 @@
+"""Clips: content-addressed MP4s with HTTP Range support and immutable caching."""
+
+from __future__ import annotations
+
+import re
+
+from fastapi import APIRouter, HTTPException, Request, status
+from fastapi.responses import FileResponse, Response
+
+from server.deps import SettingsDep
+from server.schemas import ErrorPublic
+
+router = APIRouter(tags=["clips"])
+_SHA = re.compile(r"^[0-9a-f]{64}$")
+
+
+@router.get(
+    "/clips/{name}",
+    response_class=FileResponse,
+    responses={
+        200: {"content": {"video/mp4": {}}, "description": "the clip"},
+        206: {"content": {"video/mp4": {}}, "description": "a byte range of the clip"},
+        304: {"description": "not modified"},
+        404: {"model": ErrorPublic},
+    },
+)
+def get_clip(name: str, request: Request, settings: SettingsDep) -> Response:
+    sha, _, ext = name.partition(".")
+    if ext != "mp4" or not _SHA.match(sha):
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no clip named {name!r}")
+    path = settings.clip_root / f"{sha}.mp4"  # sha is 64 hex chars: cannot leave the dir
+    if not path.is_file():
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no clip named {name!r}")
+    etag = f'"{sha}"'
+    headers = {"ETag": etag, "Cache-Control": "public, max-age=31536000, immutable"}
+    if request.headers.get("if-none-match") == etag:
+        return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers=headers)
+    return FileResponse(path, media_type="video/mp4", headers=headers)

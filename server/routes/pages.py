@@ -1,0 +1,33 @@
+"""The browser pages: participant join links, the researcher dashboard, static assets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import APIRouter
+from fastapi.responses import FileResponse
+
+WEB_DIR = Path(__file__).resolve().parents[2] / "web"
+router = APIRouter(include_in_schema=False)
+
+
+def _page(name: str) -> FileResponse:
+    return FileResponse(
+        WEB_DIR / name, media_type="text/html", headers={"Cache-Control": "no-cache"}
+    )
+
+
+@router.get("/")
+def index() -> FileResponse:
+    return _page("index.html")
+
+
+@router.get("/join/{study_id}")
+def join_page(study_id: str) -> FileResponse:
+    """The participant flow; the page reads the study id from its own path."""
+    return _page("participant.html")
+
+
+@router.get("/dashboard")
+def dashboard() -> FileResponse:
+    return _page("dashboard.html")

@@ -1,0 +1,103 @@
+"""Researcher: sessions with live metrics, ground truth for simulators, exports."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from fastapi import APIRouter, HTTPException, Request, status
+from fastapi.responses import Response, StreamingResponse
+
+from server.deps import ResearcherDep, SessionDep
+from server.models import Query, StudySession
+from server.schemas import ErrorPublic, QueryTruthPublic, SessionPublic, SessionsPublic
+from server.services import plots, research, studies
+
+router = APIRouter(tags=["research"])
+ERRORS: dict[int | str, dict[str, object]] = {
+    401: {"model": ErrorPublic},
+    404: {"model": ErrorPublic},
+}
+
+
+def _owned_session(db: SessionDep, researcher: ResearcherDep, session_id: str) -> StudySession:
+    s = db.get(StudySession, session_id)
+    if s is None or s.study.owner_id != researcher.id:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"session {session_id!r} does not exist")
+    return s
+
+
+@router.get("/studies/{study_id}/sessions", response_model=SessionsPublic, responses=ERRORS)
+def list_sessions(study_id: str, db: SessionDep, researcher: ResearcherDep) -> SessionsPublic:
+    study = studies.get_owned(db, researcher, study_id)
+    if study is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {study_id!r} does not exist")
+    rows = research.sessions_of(db, study)
+    return SessionsPublic(data=rows, count=len(rows))
+
+
+@router.get("/sessions/{session_id}", response_model=SessionPublic, responses=ERRORS)
+def get_session(session_id: str, db: SessionDep, researcher: ResearcherDep) -> SessionPublic:
+    return research.session_public(_owned_session(db, researcher, session_id))
+
+
+@router.get(
+    "/sessions/{session_id}/queries/{query_id}/truth",
+    response_model=QueryTruthPublic,
+    responses=ERRORS,
+)
+def get_truth(
+    session_id: str, query_id: str, db: SessionDep, researcher: ResearcherDep
+) -> QueryTruthPublic:
+    """Ground truth of one query (hidden from participants): what a simulated human judges."""
+    s = _owned_session(db, researcher, session_id)
+    q = db.get(Query, query_id)
+    if q is None or q.session_id != s.id:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"query {query_id!r} is not in {s.id}")
+    return research.query_truth(db, s, q)
+
+
+@router.get(
+    "/sessions/{session_id}/plots/{kind}.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}, "description": "the plot"}, **ERRORS},
+)
+def session_plot(
+    session_id: str, kind: plots.PlotKind, db: SessionDep, researcher: ResearcherDep
+) -> Response:
+    """Coverage per episode (`coverage`) or SI estimate and error per step (`si`)."""
+    s = _owned_session(db, researcher, session_id)
+    png = plots.session_plot_png(research.session_public(s), kind)
+    return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
+
+
+@router.get(
+    "/studies/{study_id}/export",
+    response_class=StreamingResponse,
+    responses={
+        200: {
+            "content": {"application/x-ndjson": {}, "text/csv": {}},
+            "description": "one row per answer",
+        },
+        **ERRORS,
+    },
+)
+def export(
+    study_id: str,
+    request: Request,
+    db: SessionDep,
+    researcher: ResearcherDep,
+    format: Literal["jsonl", "csv"] = "jsonl",
+) -> StreamingResponse:
+    study = studies.get_owned(db, researcher, study_id)
+    if study is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {study_id!r} does not exist")
+    db.commit()  # end this request's transaction: the stream reads in its own
+    factory = request.app.state.session_factory
+    if format == "csv":
+        body, media = research.export_csv(factory, study_id), "text/csv"
+    else:
+        body, media = research.export_jsonl(factory, study_id), "application/x-ndjson"
+    name = f"study-{study_id}.{format}"
+    return StreamingResponse(
+        body, media_type=media, headers={"Content-Disposition": f'attachment; filename="{name}"'}
+    )

@@ -1,0 +1,287 @@
+"""Request and response bodies (pydantic), in families: XCreate, XPublic, XsPublic."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
+
+Task = Literal["wipe", "push"]
+Mode = Literal["feedback", "preference", "both"]
+PreferenceKind = Literal["choice", "tie", "cant_tell"]
+AnswerId = Annotated[str, Field(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# -- studies ------------------------------------------------------------------------------
+
+
+class TruePhiRule(Strict):
+    """How each session's hidden true φ is drawn: a fixed value or uniformly over Φ."""
+
+    kind: Literal["fixed", "uniform"] = "uniform"
+    value: float | None = None
+
+    @model_validator(mode="after")
+    def _value_iff_fixed(self) -> TruePhiRule:
+        if self.kind == "fixed" and self.value is None:
+            raise ValueError("true_phi.kind='fixed' needs a value")
+        if self.kind == "uniform" and self.value is not None:
+            raise ValueError("true_phi.kind='uniform' takes no value")
+        return self
+
+
+class StudyConfig(Strict):
+    """Everything a study fixes besides its name; checked against core's ranges on create."""
+
+    task: Task
+    mode: Mode = "feedback"
+    grid_rows: int = Field(default=4, description="Grid rows R (feedback steps); 2..12")
+    grid_cols: int = Field(default=4, description="Grid columns C (feedback steps); 2..12")
+    episode_steps: int | None = Field(
+        default=None, ge=1, le=1000, description="Planner steps per episode (default 3·R·C)"
+    )
+    candidates: list[float] | None = Field(
+        default=None,
+        description="Candidate set Φ (default: the task's desk heights or cube masses)",
+    )
+    n_way: int = Field(default=2, description="Clips per preference query (N)")
+    p: float = Field(default=0.25, description="Encourage percentage p of Eq 2/3")
+    true_phi: TruePhiRule = Field(default_factory=TruePhiRule)
+    budget: int = Field(default=30, ge=1, le=2000, description="Queries per session")
+    loss: Literal["soft", "ce"] = "soft"
+    sampling: Literal["uniform", "belief"] = "belief"
+    si_lr: float = Field(default=0.05, gt=0, le=10)
+    coach_alpha: float = Field(default=0.3, gt=0, le=100)
+    coach_trace_decay: float = Field(default=0.0, ge=0, lt=1)
+    clip_ticks: int | None = Field(
+        default=None, ge=5, le=400, description="Preference clip length in 20 Hz ticks"
+    )
+
+
+class StudyCreate(StudyConfig):
+    name: str = Field(min_length=1, max_length=200)
+
+
+class StudyPublic(BaseModel):
+    id: str
+    name: str
+    task: Task
+    mode: Mode
+    config: StudyConfig
+    candidates: list[float]
+    is_demo: bool
+    created_at: datetime
+    n_sessions: int
+    join_path: str
+
+
+class StudiesPublic(BaseModel):
+    data: list[StudyPublic]
+    count: int
+
+
+# -- participants -------------------------------------------------------------------------
+
+
+class JoinRequest(Strict):
+    external_id: str | None = Field(default=None, max_length=200)
+
+
+class JoinPublic(BaseModel):
+    session_id: str
+    token: str
+    """Bearer token for the participant endpoints; shown once, stored hashed."""
+    study_id: str
+    task: Task
+    mode: Mode
+    budget: int
+
+
+class ProgressPublic(BaseModel):
+    session_id: str
+    study_id: str
+    status: Literal["active", "complete"]
+    answered: int
+    budget: int
+    completion_code: str | None
+    episode: int
+    coverage_by_episode: list[float]
+
+
+class ClipPublic(BaseModel):
+    id: str
+    position: int
+    url: str
+    frames: int
+    fps: float
+    width: int
+    height: int
+    duration_s: float
+
+
+class GridCellsView(BaseModel):
+    cell: list[int]
+    wiped: list[list[int]]
+
+
+class FeedbackView(BaseModel):
+    """What the grid view beside a feedback step clip shows."""
+
+    rows: int
+    cols: int
+    episode: int
+    step_index: int
+    move: Literal["up", "down", "left", "right"]
+    goal_cell: list[int]
+    before: GridCellsView
+    after: GridCellsView
+
+
+class PreferenceView(BaseModel):
+    n: int
+    allowed: list[PreferenceKind]
+
+
+class QueryPublic(BaseModel):
+    id: str
+    seq: int
+    kind: Literal["feedback", "preference"]
+    clips: list[ClipPublic]
+    feedback: FeedbackView | None = None
+    preference: PreferenceView | None = None
+    model_version: int | None
+    """Number of the model version that planned this query."""
+
+
+class NextQueryPublic(BaseModel):
+    status: Literal["ready", "rendering", "complete"]
+    query: QueryPublic | None = None
+    retry_after_s: float | None = None
+    progress: ProgressPublic
+
+
+class PreferenceIn(Strict):
+    kind: PreferenceKind
+    clip_id: str | None = Field(default=None, description="The chosen clip (kind='choice' only)")
+
+    @model_validator(mode="after")
+    def _clip_iff_choice(self) -> PreferenceIn:
+        if self.kind == "choice" and not self.clip_id:
+            raise ValueError("a 'choice' needs the chosen clip_id")
+        if self.kind != "choice" and self.clip_id is not None:
+            raise ValueError(f"a {self.kind!r} answer names no clip_id")
+        return self
+
+
+class AnswerCreate(Strict):
+    answer_id: AnswerId = Field(description="Client-generated id: a retry with it is idempotent")
+    query_id: str = Field(min_length=1, max_length=64)
+    feedback: StrictInt | None = Field(default=None, description="COACH feedback f in {-1, 0, 1}")
+    preference: PreferenceIn | None = None
+    shown_at: datetime | None = None
+    answered_at: datetime | None = None
+    playback_position_s: float | None = Field(default=None, ge=0, le=3600)
+
+    @field_validator("feedback")
+    @classmethod
+    def _feedback_values(cls, v: int | None) -> int | None:
+        if v is not None and v not in (-1, 0, 1):
+            raise ValueError(f"feedback must be -1, 0 or 1, got {v}")
+        return v
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> AnswerCreate:
+        if (self.feedback is None) == (self.preference is None):
+            raise ValueError("give exactly one of 'feedback' or 'preference'")
+        return self
+
+
+class AnswerPublic(BaseModel):
+    answer_id: str
+    query_id: str
+    session_id: str
+    kind: Literal["feedback", "choice", "tie", "cant_tell"]
+    feedback: int | None
+    choice: int | None
+    clip_id: str | None
+    received_at: datetime
+    model_version_before: int | None
+    replayed: bool = False
+    """True when this is a retry of an answer already stored (nothing new was written)."""
+    progress: ProgressPublic
+
+
+# -- researchers --------------------------------------------------------------------------
+
+
+class SIPoint(BaseModel):
+    step: int
+    estimate: float
+    error: float | None
+
+
+class SessionMetrics(BaseModel):
+    coverage_by_episode: list[float]
+    current_episode_coverage: float | None
+    si: list[SIPoint]
+
+
+class SessionPublic(BaseModel):
+    id: str
+    study_id: str
+    status: Literal["active", "complete"]
+    answered: int
+    applied: int
+    """Answers whose model update has been applied (equals `answered` once workers catch up)."""
+    budget: int
+    controller: str
+    true_phi: float | None
+    created_at: datetime
+    completed_at: datetime | None
+    metrics: SessionMetrics
+
+
+class SessionsPublic(BaseModel):
+    data: list[SessionPublic]
+    count: int
+
+
+class StepTruth(BaseModel):
+    entered_unwiped: bool
+    revisit: bool
+    wall_bump: bool
+    step_index: int
+
+
+class ClipTruth(BaseModel):
+    clip_id: str
+    position: int
+    candidate_index: int | None
+    candidate: float | None
+    outcome: dict[str, Any]
+
+
+class QueryTruthPublic(BaseModel):
+    """Ground truth a simulated participant judges from (researcher only)."""
+
+    query_id: str
+    session_id: str
+    kind: Literal["feedback", "preference"]
+    true_phi: float | None
+    step: StepTruth | None = None
+    clips: list[ClipTruth] = Field(default_factory=list)
+
+
+class HealthPublic(BaseModel):
+    status: Literal["ok"]
+    database: str
+    version: str
+
+
+class ErrorPublic(BaseModel):
+    detail: Any

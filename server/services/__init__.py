@@ -1,0 +1,1 @@
+"""Business logic between the thin routes/workers and core + the store."""

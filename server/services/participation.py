@@ -1,0 +1,271 @@
+"""Participant side: join a study, get the next query, answer it, see progress.
+
+Handlers only read and write the store: joining enqueues the init jobs, answering
+enqueues the update job in the same transaction that stores the answer.
+"""
+
+from __future__ import annotations
+
+import secrets
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.models import Answer, Participant, Query, Study, StudySession, utcnow
+from server.schemas import (
+    AnswerCreate,
+    AnswerPublic,
+    ClipPublic,
+    FeedbackView,
+    GridCellsView,
+    JoinPublic,
+    JoinRequest,
+    NextQueryPublic,
+    PreferenceView,
+    ProgressPublic,
+    QueryPublic,
+)
+from server.security import hash_token, new_token
+from server.services import jobs
+from server.services.streams import kinds
+from server.services.studies import candidate_values, study_config
+
+
+class AnswerRejected(Exception):
+    """An answer the store refuses; `status` is the HTTP status to report."""
+
+    def __init__(self, status: int, reason: str) -> None:
+        super().__init__(reason)
+        self.status = status
+        self.reason = reason
+
+
+def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
+    cfg = study_config(study)
+    seed = secrets.randbits(31)
+    values = candidate_values(cfg)
+    if cfg.true_phi.kind == "fixed":
+        true_phi: float | None = cfg.true_phi.value
+    else:
+        true_phi = float(np.random.default_rng([seed, 7]).choice(values))
+    if cfg.mode == "feedback":
+        true_phi = cfg.true_phi.value if cfg.true_phi.kind == "fixed" else None
+    participant = Participant(study_id=study.id, external_id=body.external_id)
+    db.add(participant)
+    db.flush()
+    token = new_token()
+    session = StudySession(
+        study_id=study.id,
+        participant_id=participant.id,
+        token_hash=hash_token(token),
+        seed=seed,
+        true_phi=true_phi,
+        controller="pending",
+        state={"coverage_by_episode": [], "episode": 0, "current_coverage": None, "si": []},
+    )
+    db.add(session)
+    db.flush()
+    for kind in kinds(cfg.mode):
+        worker = "coach" if kind == "feedback" else "sysid"
+        jobs.enqueue(db, worker, session.id, f"init:{kind}:{session.id}", {"op": "init"})
+    return JoinPublic(
+        session_id=session.id,
+        token=token,
+        study_id=study.id,
+        task=cfg.task,
+        mode=cfg.mode,
+        budget=cfg.budget,
+    )
+
+
+def session_by_token(db: Session, token: str) -> StudySession | None:
+    return db.scalar(select(StudySession).where(StudySession.token_hash == hash_token(token)))
+
+
+def progress(session: StudySession) -> ProgressPublic:
+    cfg = study_config(session.study)
+    st = session.state or {}
+    return ProgressPublic(
+        session_id=session.id,
+        study_id=session.study_id,
+        status="complete" if session.status == "complete" else "active",
+        answered=session.answered,
+        budget=cfg.budget,
+        completion_code=session.completion_code,
+        episode=int(st.get("episode", 0)),
+        coverage_by_episode=list(st.get("coverage_by_episode", [])),
+    )
+
+
+def clip_url(sha256: str) -> str:
+    return f"/api/v1/clips/{sha256}.mp4"
+
+
+def query_public(db: Session, q: Query) -> QueryPublic:
+    clips = [
+        ClipPublic(
+            id=c.id,
+            position=c.position,
+            url=clip_url(c.sha256),
+            frames=c.frames,
+            fps=c.fps,
+            width=c.width,
+            height=c.height,
+            duration_s=c.frames / c.fps,
+        )
+        for c in q.clips
+    ]
+    from server.models import ModelVersion
+
+    mv = db.get(ModelVersion, q.model_version_id) if q.model_version_id else None
+    out = QueryPublic(
+        id=q.id,
+        seq=q.seq,
+        kind="feedback" if q.kind == "feedback" else "preference",
+        clips=clips,
+        model_version=mv.number if mv else None,
+    )
+    p: dict[str, Any] = q.payload
+    if q.kind == "feedback":
+        row = p.get("row", {})
+        out.feedback = FeedbackView(
+            rows=p["rows"],
+            cols=p["cols"],
+            episode=p["episode"],
+            step_index=p["step_index"],
+            move=row.get("move_name", "up"),
+            goal_cell=row.get("goal_cell", [0, 0]),
+            before=GridCellsView(**row.get("before", {"cell": [0, 0], "wiped": []})),
+            after=GridCellsView(**{k: row.get("after", {}).get(k, []) for k in ("cell", "wiped")}),
+        )
+    else:
+        out.preference = PreferenceView(n=len(clips), allowed=["choice", "tie", "cant_tell"])
+    return out
+
+
+def next_query(db: Session, session: StudySession, retry_after_s: float) -> NextQueryPublic:
+    prog = progress(session)
+    if session.status == "complete":
+        return NextQueryPublic(status="complete", progress=prog)
+    q = db.scalar(
+        select(Query)
+        .where(
+            Query.session_id == session.id,
+            Query.status.in_(("ready", "rendering")),
+        )
+        .order_by(Query.seq)
+        .limit(1)
+    )
+    expected_seq = session.answered  # queries are answered strictly in seq order
+    if q is None or q.status != "ready" or q.seq != expected_seq:
+        return NextQueryPublic(status="rendering", retry_after_s=retry_after_s, progress=prog)
+    if q.served_at is None:
+        q.served_at = utcnow()
+    return NextQueryPublic(status="ready", query=query_public(db, q), progress=prog)
+
+
+@dataclass
+class _Parsed:
+    kind: str
+    feedback: int | None
+    choice: int | None
+    clip_id: str | None
+
+
+def _parse(q: Query, body: AnswerCreate) -> _Parsed:
+    if q.kind == "feedback":
+        if body.feedback is None:
+            raise AnswerRejected(
+                422,
+                f"query {q.id} is a feedback step: give 'feedback' in "
+                "{-1, 0, 1}, not a preference",
+            )
+        return _Parsed("feedback", body.feedback, None, None)
+    if body.preference is None:
+        raise AnswerRejected(
+            422, f"query {q.id} is a preference: give 'preference', not 'feedback'"
+        )
+    pref = body.preference
+    if pref.kind != "choice":
+        return _Parsed(pref.kind, None, None, None)
+    ids = [c.id for c in q.clips]
+    if pref.clip_id not in ids:
+        raise AnswerRejected(
+            422, f"clip {pref.clip_id!r} is not in query {q.id} (its clips: {', '.join(ids)})"
+        )
+    return _Parsed("choice", None, ids.index(pref.clip_id), pref.clip_id)
+
+
+def _answer_public(a: Answer, session: StudySession, replayed: bool, db: Session) -> AnswerPublic:
+    from server.models import ModelVersion
+
+    mv = db.get(ModelVersion, a.model_version_before_id) if a.model_version_before_id else None
+    return AnswerPublic(
+        answer_id=a.id,
+        query_id=a.query_id,
+        session_id=a.session_id,
+        kind=a.kind,  # type: ignore[arg-type]
+        feedback=a.feedback,
+        choice=a.choice,
+        clip_id=a.clip_id,
+        received_at=a.received_at,
+        model_version_before=mv.number if mv else None,
+        replayed=replayed,
+        progress=progress(session),
+    )
+
+
+def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPublic:
+    """Store an answer and enqueue its update, or raise AnswerRejected (nothing written)."""
+    q = db.get(Query, body.query_id)
+    if q is None:
+        raise AnswerRejected(404, f"query {body.query_id!r} does not exist")
+    if q.session_id != session.id:
+        raise AnswerRejected(403, f"query {q.id} belongs to another session, not to yours")
+    parsed = _parse(q, body)
+    existing = db.scalar(select(Answer).where(Answer.query_id == q.id))
+    same_id = db.get(Answer, body.answer_id)
+    if existing is not None:
+        if existing.id == body.answer_id and (
+            (existing.kind, existing.feedback, existing.choice)
+            == (parsed.kind, parsed.feedback, parsed.choice)
+        ):
+            return _answer_public(existing, session, True, db)
+        raise AnswerRejected(
+            409,
+            f"query {q.id} was already answered (answer {existing.id}); a query takes one answer",
+        )
+    if same_id is not None:
+        raise AnswerRejected(
+            409, f"answer id {body.answer_id!r} was already used for query {same_id.query_id}"
+        )
+    if q.status != "ready" or q.served_at is None:
+        raise AnswerRejected(409, f"query {q.id} is not open for answers (status {q.status})")
+    a = Answer(
+        id=body.answer_id,
+        query_id=q.id,
+        session_id=session.id,
+        kind=parsed.kind,
+        feedback=parsed.feedback,
+        choice=parsed.choice,
+        clip_id=parsed.clip_id,
+        shown_at=body.shown_at or q.served_at,
+        answered_at=body.answered_at,
+        playback_position_s=body.playback_position_s,
+        model_version_before_id=q.model_version_id,
+    )
+    db.add(a)
+    q.status = "answered"
+    session.answered += 1
+    budget = study_config(session.study).budget
+    if session.answered >= budget:
+        session.status = "complete"
+        session.completed_at = utcnow()
+        session.completion_code = secrets.token_hex(4).upper()
+    db.flush()
+    worker = "coach" if q.kind == "feedback" else "sysid"
+    jobs.enqueue(db, worker, session.id, f"answer:{a.id}", {"op": "answer", "answer_id": a.id})
+    return _answer_public(a, session, False, db)

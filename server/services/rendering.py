@@ -1,0 +1,245 @@
+"""The render worker's logic: feedback step branches (rendered ahead) and preference clips.
+
+Simulation and encoding run outside any transaction; each finished clip is
+committed on its own, so the COACH worker can promote a branch the moment it exists.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
+
+from core.planner.policy import SoftmaxPolicy
+from server.db import transaction
+from server.models import Clip, Job, Query, StudySession, utcnow
+from server.services import jobs
+from server.services.learning import latest_version
+from server.services.sim import FeedbackGrid, FeedbackSimulator, PreferenceClip, PreferenceSimulator
+from server.services.streams import seq_of, stream_budget
+from server.services.studies import candidate_values, study_config
+
+DECIDED = ("rendering", "ready", "answered")
+
+
+def _clip_row(
+    query_id: str,
+    position: int,
+    path: Path,
+    key: str,
+    frames: int,
+    fps: float,
+    width: int,
+    height: int,
+    candidate_index: int | None = None,
+) -> Clip:
+    return Clip(
+        query_id=query_id,
+        position=position,
+        sha256=key,
+        size=path.stat().st_size,
+        frames=frames,
+        fps=fps,
+        width=width,
+        height=height,
+        candidate_index=candidate_index,
+    )
+
+
+def feedback_grid(session: StudySession) -> FeedbackGrid:
+    cfg = study_config(session.study)
+    steps = cfg.episode_steps or 3 * cfg.grid_rows * cfg.grid_cols
+    height = session.true_phi if session.true_phi is not None else 0.81
+    return FeedbackGrid(cfg.grid_rows, cfg.grid_cols, steps, float(height))
+
+
+def render_feedback(
+    factory: sessionmaker[Session], job: Job, sim: FeedbackSimulator, controller_label: str
+) -> None:
+    index = int(job.payload["index"])
+    with transaction(factory) as db:
+        session = db.get(StudySession, job.session_id)
+        assert session is not None
+        if session.controller == "pending":
+            session.controller = controller_label
+        cfg = study_config(session.study)
+        seq = seq_of(cfg.mode, "feedback", index)
+        grid = feedback_grid(session)
+        base = {"index": index, "rows": cfg.grid_rows, "cols": cfg.grid_cols}
+        from_state: bytes | None = None
+        if index == 0:
+            episode, step_index = 0, 0
+        else:
+            prev = db.scalar(
+                select(Query).where(
+                    Query.session_id == session.id,
+                    Query.seq == seq_of(cfg.mode, "feedback", index - 1),
+                    Query.status.in_(("ready", "answered")),
+                )
+            )
+            if prev is None:
+                return  # the previous step is not decided yet; its promotion re-enqueues us
+            if prev.payload["row"]["done"]:
+                episode, step_index = int(prev.payload["episode"]) + 1, 0
+            else:
+                episode, step_index = (
+                    int(prev.payload["episode"]),
+                    int(prev.payload["step_index"]) + 1,
+                )
+                from_state = prev.sim_state
+        mv = latest_version(db, session.id, "coach")
+        theta_policy = SoftmaxPolicy.from_dict(mv.params["policy"]) if mv else None
+        seed = session.seed
+        session_id = session.id
+    state = from_state if from_state is not None else sim.initial_state(grid, seed + episode)
+    s = sim.grid_state(grid, state)["state"]
+    probs = theta_policy.probs(s) if theta_policy is not None else np.full(4, 0.25)
+    order = [int(m) for m in np.argsort(-probs, kind="stable")]
+    done_moves: set[int] = set()
+    while len(done_moves) < 4:
+        with transaction(factory) as db:
+            siblings = db.scalars(
+                select(Query).where(Query.session_id == session_id, Query.seq == seq)
+            ).all()
+        if any(q.status in ("ready", "answered") for q in siblings):
+            return
+        waiting = [q.branch for q in siblings if q.status == "rendering"]
+        have = {q.branch for q in siblings if q.status in ("speculative", "discarded")}
+        done_moves |= have
+        if waiting:
+            move = waiting[0]
+        else:
+            todo = [m for m in order if m not in done_moves]
+            if not todo:
+                return
+            move = todo[0]
+        result = sim.render_branch(grid, state, move)
+        done_moves.add(move)
+        payload = {**base, "episode": episode, "step_index": step_index, "row": result.row}
+        truth = {
+            "step": {
+                "entered_unwiped": result.row["entered_unwiped"],
+                "revisit": result.row["revisit"],
+                "wall_bump": result.row["wall_bump"],
+                "step_index": step_index,
+            }
+        }
+        with transaction(factory) as db:
+            row = db.scalar(
+                select(Query).where(
+                    Query.session_id == session_id, Query.seq == seq, Query.branch == move
+                )
+            )
+            if row is not None and row.status != "rendering":
+                continue
+            others_decided = db.scalar(
+                select(Query.id).where(
+                    Query.session_id == session_id,
+                    Query.seq == seq,
+                    Query.branch != move,
+                    Query.status.in_(DECIDED),
+                )
+            )
+            if row is None:
+                row = Query(
+                    session_id=session_id,
+                    seq=seq,
+                    branch=move,
+                    kind="feedback",
+                    status="discarded" if others_decided else "speculative",
+                )
+                db.add(row)
+                promote = False
+            else:
+                promote = True
+            row.payload = {**payload, **({"planned_state": s} if promote else {})}
+            row.truth = truth
+            row.sim_state = result.post_state
+            row.render_s = result.render_s
+            db.flush()
+            db.add(
+                _clip_row(
+                    row.id,
+                    0,
+                    result.clip_path,
+                    result.clip_key,
+                    result.frames,
+                    result.fps,
+                    result.width,
+                    result.height,
+                )
+            )
+            if promote:
+                row.status = "ready"
+                row.ready_at = utcnow()
+                session = db.get(StudySession, session_id)
+                assert session is not None
+                if index + 1 < stream_budget(cfg.mode, "feedback", cfg.budget):
+                    nxt = seq_of(cfg.mode, "feedback", index + 1)
+                    jobs.enqueue(
+                        db,
+                        "render",
+                        session_id,
+                        f"fb:{session_id}:{nxt}",
+                        {"op": "feedback", "index": index + 1},
+                    )
+        if promote:
+            return
+
+
+def render_preference(
+    factory: sessionmaker[Session], job: Job, sim: PreferenceSimulator, controller_label: str
+) -> None:
+    with transaction(factory) as db:
+        q = db.get(Query, job.payload["query_id"])
+        assert q is not None
+        if q.status != "rendering":
+            return
+        session = db.get(StudySession, q.session_id)
+        assert session is not None and session.true_phi is not None
+        if session.controller == "pending":
+            session.controller = controller_label
+        cfg = study_config(session.study)
+        values = candidate_values(cfg)
+        shown: list[int] = list(q.truth["shown"])
+        seed, ticks = int(q.payload["clip_seed"]), int(q.payload["clip_ticks"])
+        true_phi, task, qid = session.true_phi, cfg.task, q.id
+    t0 = time.perf_counter()
+    clips: list[PreferenceClip] = []
+    for i in shown:
+        out = sim.rollout(task, true_phi, values[i], seed, ticks, render=True)
+        assert isinstance(out, PreferenceClip)
+        clips.append(out)
+    render_s = time.perf_counter() - t0
+    from server.services.sim import npy_bytes
+
+    with transaction(factory) as db:
+        q = db.get(Query, qid)
+        assert q is not None
+        if q.status != "rendering":
+            return
+        outcomes: list[dict[str, Any]] = []
+        for pos, (i, c) in enumerate(zip(shown, clips, strict=True)):
+            db.add(
+                _clip_row(
+                    q.id,
+                    pos,
+                    c.clip_path,
+                    c.clip_key,
+                    c.frames,
+                    c.fps,
+                    c.width,
+                    c.height,
+                    candidate_index=i,
+                )
+            )
+            outcomes.append({"candidate_index": i, "candidate": values[i], "outcome": c.outcome})
+        q.truth = {**q.truth, "clips": outcomes}
+        q.slices = npy_bytes(np.concatenate([c.slices for c in clips]))
+        q.render_s = render_s
+        q.status = "ready"
+        q.ready_at = utcnow()

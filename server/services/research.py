@@ -1,0 +1,198 @@
+"""Researcher views: sessions with live metrics, ground truth, streamed export."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Iterator
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session, object_session, sessionmaker
+
+from server.models import Answer, ModelVersion, Query, Study, StudySession
+from server.schemas import (
+    ClipTruth,
+    QueryTruthPublic,
+    SessionMetrics,
+    SessionPublic,
+    SIPoint,
+    StepTruth,
+)
+from server.services.studies import study_config
+
+
+def session_public(s: StudySession) -> SessionPublic:
+    st = s.state or {}
+    db = object_session(s)
+    applied = (
+        0
+        if db is None
+        else db.scalar(
+            select(func.count()).where(Answer.session_id == s.id, Answer.applied_at.is_not(None))
+        )
+        or 0
+    )
+    return SessionPublic(
+        applied=applied,
+        id=s.id,
+        study_id=s.study_id,
+        status="complete" if s.status == "complete" else "active",
+        answered=s.answered,
+        budget=study_config(s.study).budget,
+        controller=s.controller,
+        true_phi=s.true_phi,
+        created_at=s.created_at,
+        completed_at=s.completed_at,
+        metrics=SessionMetrics(
+            coverage_by_episode=list(st.get("coverage_by_episode", [])),
+            current_episode_coverage=st.get("current_coverage"),
+            si=[SIPoint(**p) for p in st.get("si", [])],
+        ),
+    )
+
+
+def sessions_of(db: Session, study: Study) -> list[SessionPublic]:
+    rows = db.scalars(
+        select(StudySession)
+        .where(StudySession.study_id == study.id)
+        .order_by(StudySession.created_at)
+    ).all()
+    return [session_public(s) for s in rows]
+
+
+def query_truth(db: Session, s: StudySession, q: Query) -> QueryTruthPublic:
+    out = QueryTruthPublic(
+        query_id=q.id,
+        session_id=s.id,
+        kind=q.kind,  # type: ignore[arg-type]
+        true_phi=s.true_phi,
+    )
+    if q.kind == "feedback" and "step" in q.truth:
+        out.step = StepTruth(**q.truth["step"])
+    for clip, info in zip(q.clips, q.truth.get("clips", []), strict=False):
+        out.clips.append(
+            ClipTruth(
+                clip_id=clip.id,
+                position=clip.position,
+                candidate_index=info["candidate_index"],
+                candidate=info["candidate"],
+                outcome=info["outcome"],
+            )
+        )
+    return out
+
+
+EXPORT_COLUMNS = (
+    "study_id",
+    "session_id",
+    "answer_id",
+    "query_id",
+    "query_seq",
+    "query_kind",
+    "answer_kind",
+    "feedback",
+    "choice",
+    "clip_id",
+    "clips",
+    "candidates",
+    "move",
+    "grid_state",
+    "planned_with_version",
+    "model_version_before",
+    "model_version_after",
+    "model_version_after_id",
+    "estimate_after",
+    "true_phi",
+    "query_ready_at",
+    "shown_at",
+    "answered_at",
+    "received_at",
+    "applied_at",
+    "render_s",
+    "playback_position_s",
+)
+
+
+def _iso(t: datetime | None) -> str | None:
+    return t.isoformat() if t is not None else None
+
+
+def export_rows(factory: sessionmaker[Session], study_id: str) -> Iterator[dict[str, Any]]:
+    """One dict per acknowledged answer, ordered by session and query position."""
+    with factory() as db:
+        sessions = db.scalars(
+            select(StudySession.id)
+            .where(StudySession.study_id == study_id)
+            .order_by(StudySession.created_at)
+        ).all()
+        for sid in sessions:
+            s = db.get(StudySession, sid)
+            assert s is not None
+            answers = db.execute(
+                select(Answer, Query)
+                .join(Query, Query.id == Answer.query_id)
+                .where(Answer.session_id == sid)
+                .order_by(Query.seq)
+            ).all()
+            versions = {
+                mv.id: mv
+                for mv in db.scalars(select(ModelVersion).where(ModelVersion.session_id == sid))
+            }
+            after_by_answer = {mv.answer_id: mv for mv in versions.values() if mv.answer_id}
+            for a, q in answers:
+                before = versions.get(a.model_version_before_id or -1)
+                after = after_by_answer.get(a.id)
+                row = q.payload.get("row", {})
+                yield {
+                    "study_id": study_id,
+                    "session_id": sid,
+                    "answer_id": a.id,
+                    "query_id": q.id,
+                    "query_seq": q.seq,
+                    "query_kind": q.kind,
+                    "answer_kind": a.kind,
+                    "feedback": a.feedback,
+                    "choice": a.choice,
+                    "clip_id": a.clip_id,
+                    "clips": [
+                        {"id": c.id, "sha256": c.sha256, "position": c.position} for c in q.clips
+                    ],
+                    "candidates": [c["candidate"] for c in q.truth.get("clips", [])] or None,
+                    "move": row.get("move_name"),
+                    "grid_state": row.get("state"),
+                    "planned_with_version": q.model_version_id,
+                    "model_version_before": before.number if before else None,
+                    "model_version_after": after.number if after else None,
+                    "model_version_after_id": after.id if after else None,
+                    "estimate_after": after.estimate if after else None,
+                    "true_phi": s.true_phi,
+                    "query_ready_at": _iso(q.ready_at),
+                    "shown_at": _iso(a.shown_at),
+                    "answered_at": _iso(a.answered_at),
+                    "received_at": _iso(a.received_at),
+                    "applied_at": _iso(a.applied_at),
+                    "render_s": q.render_s,
+                    "playback_position_s": a.playback_position_s,
+                }
+
+
+def export_jsonl(factory: sessionmaker[Session], study_id: str) -> Iterator[bytes]:
+    for row in export_rows(factory, study_id):
+        yield (json.dumps(row) + "\n").encode()
+
+
+def export_csv(factory: sessionmaker[Session], study_id: str) -> Iterator[bytes]:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=EXPORT_COLUMNS)
+    writer.writeheader()
+    yield buf.getvalue().encode()
+    for row in export_rows(factory, study_id):
+        buf.seek(0)
+        buf.truncate()
+        writer.writerow(
+            {k: json.dumps(v) if isinstance(v, list | dict) else v for k, v in row.items()}
+        )
+        yield buf.getvalue().encode()

@@ -1,0 +1,146 @@
+"""Study validation (against core's ranges), creation and listing; demo studies."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from core.planner.abstract_env import AbstractEnvConfig
+from core.policy.tasks import candidates_for
+from core.sim.params import check_cube_mass, check_desk_height
+from core.sysid.candidates import CandidateSet
+from server.models import Researcher, Study, StudySession
+from server.schemas import StudyConfig, StudyCreate, StudyPublic
+
+
+class StudyInvalid(ValueError):
+    """A study config that core rejects; `.reasons` lists every problem found."""
+
+    def __init__(self, reasons: list[str]) -> None:
+        super().__init__("; ".join(reasons))
+        self.reasons = reasons
+
+
+def default_clip_ticks(task: str) -> int:
+    return 40 if task == "wipe" else 100
+
+
+def candidate_values(cfg: StudyConfig) -> list[float]:
+    if cfg.candidates is None:
+        return [float(v) for v in candidates_for(cfg.task).values]
+    return [float(v) for v in cfg.candidates]
+
+
+def validate_config(cfg: StudyConfig) -> list[str]:
+    """Every reason this config cannot run (empty when it can)."""
+    reasons: list[str] = []
+    if cfg.mode in ("feedback", "both") and cfg.task != "wipe":
+        reasons.append(f"mode={cfg.mode!r} needs task 'wipe': feedback steps wipe a grid")
+    if cfg.mode in ("feedback", "both"):
+        try:
+            AbstractEnvConfig(rows=cfg.grid_rows, cols=cfg.grid_cols).grid_spec()
+        except ValueError as err:
+            reasons.append(f"grid {cfg.grid_rows}x{cfg.grid_cols}: {err}")
+    values = candidate_values(cfg)
+    check = check_desk_height if cfg.task == "wipe" else check_cube_mass
+    try:
+        for v in values:
+            check(v)
+        CandidateSet(values, name="phi", units="")  # type: ignore[arg-type]
+    except ValueError as err:
+        reasons.append(f"candidates: {err}")
+    if not 2 <= cfg.n_way <= max(2, len(values)):
+        reasons.append(f"n_way={cfg.n_way} must be in 2..{len(values)} (the size of Φ)")
+    if not 0.0 <= cfg.p <= 1.0:
+        reasons.append(f"p={cfg.p} must be in [0, 1]")
+    if cfg.true_phi.kind == "fixed":
+        assert cfg.true_phi.value is not None
+        try:
+            check(cfg.true_phi.value)
+        except ValueError as err:
+            reasons.append(f"true_phi: {err}")
+    if cfg.mode == "both" and cfg.budget < 2:
+        reasons.append("mode='both' needs a budget of at least 2 (one of each kind)")
+    return reasons
+
+
+def create_study(db: Session, owner: Researcher, body: StudyCreate, is_demo: bool = False) -> Study:
+    reasons = validate_config(body)
+    if reasons:
+        raise StudyInvalid(reasons)
+    cfg = StudyConfig.model_validate(body.model_dump(exclude={"name"}))
+    study = Study(
+        owner_id=owner.id,
+        name=body.name,
+        task=body.task,
+        mode=body.mode,
+        config=cfg.model_dump(mode="json"),
+        is_demo=is_demo,
+    )
+    db.add(study)
+    db.flush()
+    return study
+
+
+def study_config(study: Study) -> StudyConfig:
+    return StudyConfig.model_validate(study.config)
+
+
+def to_public(db: Session, study: Study) -> StudyPublic:
+    cfg = study_config(study)
+    n = db.scalar(select(func.count()).where(StudySession.study_id == study.id)) or 0
+    return StudyPublic(
+        id=study.id,
+        name=study.name,
+        task=cfg.task,
+        mode=cfg.mode,
+        config=cfg,
+        candidates=candidate_values(cfg),
+        is_demo=study.is_demo,
+        created_at=study.created_at,
+        n_sessions=n,
+        join_path=f"/api/v1/studies/{study.id}/join",
+    )
+
+
+def list_studies(db: Session, owner: Researcher) -> Sequence[Study]:
+    return db.scalars(
+        select(Study).where(Study.owner_id == owner.id).order_by(Study.created_at)
+    ).all()
+
+
+def get_owned(db: Session, owner: Researcher, study_id: str) -> Study | None:
+    study = db.get(Study, study_id)
+    return study if study is not None and study.owner_id == owner.id else None
+
+
+DEMO_STUDIES: tuple[StudyCreate, ...] = (
+    StudyCreate.model_validate(
+        {
+            "name": "Demo: teach the wiping planner (feedback steps and preferences)",
+            "task": "wipe",
+            "mode": "both",
+            "grid_rows": 3,
+            "grid_cols": 3,
+            "budget": 40,
+            "coach_alpha": 1.0,
+        }
+    ),
+    StudyCreate.model_validate(
+        {
+            "name": "Demo: which cube mass? (2-way preferences)",
+            "task": "push",
+            "mode": "preference",
+            "budget": 20,
+        }
+    ),
+)
+
+
+def ensure_demo_studies(db: Session, owner: Researcher) -> list[Study]:
+    """A demo study of each task, unless any study exists already."""
+    if db.scalar(select(func.count()).select_from(Study)):
+        return []
+    return [create_study(db, owner, s, is_demo=True) for s in DEMO_STUDIES]

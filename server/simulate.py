@@ -1,0 +1,164 @@
+"""Simulated participants that answer through the public HTTP API only.
+
+Each joins a study, polls for the next query, asks the researcher-only truth
+endpoint what a person would see (the step outcome, or each clip's visible
+outcome), lets a `core.humans` teacher answer, and posts the answer with a
+client-generated answer id (retried on connection errors: never lost, never
+doubled). Learning curves come from the researcher's session view.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import httpx
+import numpy as np
+
+from core.humans.outcomes import StepOutcome
+from core.humans.registry import make_feedback_teacher, make_preference_teacher
+from server.services.sim import outcome_from_dict
+
+
+@dataclass
+class SessionRun:
+    session_id: str
+    answers: int = 0
+    feedback_waits: list[float] = field(default_factory=list)
+    """Seconds from an acknowledged answer to the next query being ready (feedback next)."""
+    preference_waits: list[float] = field(default_factory=list)
+    coverage_by_episode: list[float] = field(default_factory=list)
+    si_error: list[float] = field(default_factory=list)
+    si_estimate: list[float] = field(default_factory=list)
+    true_phi: float | None = None
+    completion_code: str | None = None
+    error: str | None = None
+
+
+def _request(client: httpx.Client, method: str, url: str, **kw: Any) -> httpx.Response:
+    """Retry on connection problems (the same request: answers carry their id)."""
+    for attempt in range(60):
+        try:
+            return client.request(method, url, **kw)
+        except (httpx.ConnectError, httpx.ReadError, httpx.RemoteProtocolError, httpx.ReadTimeout):
+            time.sleep(min(0.05 * 2**attempt, 1.0))
+    raise RuntimeError(f"{method} {url}: server unreachable")
+
+
+def run_session(
+    url: str,
+    study_id: str,
+    teacher: str,
+    token: str,
+    seed: int = 0,
+    poll_s: float = 0.02,
+    timeout_s: float = 600.0,
+) -> SessionRun:
+    rng = np.random.default_rng(seed)
+    research = {"Authorization": f"Bearer {token}"}
+    with httpx.Client(base_url=url, timeout=30.0) as client:
+        r = _request(client, "POST", f"/api/v1/studies/{study_id}/join", json={})
+        r.raise_for_status()
+        joined = r.json()
+        run = SessionRun(joined["session_id"])
+        me = {"Authorization": f"Bearer {joined['token']}"}
+        fb_teacher = pref_teacher = None
+        deadline = time.monotonic() + timeout_s
+        acked_at: float | None = None
+        while time.monotonic() < deadline:
+            r = _request(client, "GET", "/api/v1/session/next", headers=me)
+            r.raise_for_status()
+            nxt = r.json()
+            if nxt["status"] == "complete":
+                run.completion_code = nxt["progress"]["completion_code"]
+                break
+            if nxt["status"] == "rendering":
+                time.sleep(poll_s)
+                continue
+            q = nxt["query"]
+            if acked_at is not None:
+                waits = run.feedback_waits if q["kind"] == "feedback" else run.preference_waits
+                waits.append(time.perf_counter() - acked_at)
+            truth = _request(
+                client,
+                "GET",
+                f"/api/v1/sessions/{run.session_id}/queries/{q['id']}/truth",
+                headers=research,
+            )
+            truth.raise_for_status()
+            t = truth.json()
+            body: dict[str, Any] = {"answer_id": uuid.uuid4().hex, "query_id": q["id"]}
+            if q["kind"] == "feedback":
+                fb_teacher = fb_teacher or make_feedback_teacher(teacher)
+                f = fb_teacher.feedback(StepOutcome(**t["step"]), rng)
+                body["feedback"] = int(f)
+            else:
+                pref_teacher = pref_teacher or make_preference_teacher(teacher)
+                outcomes = [outcome_from_dict(c["outcome"]) for c in t["clips"]]
+                ans = pref_teacher.prefer(outcomes, rng)
+                if ans.is_choice:
+                    assert ans.choice is not None
+                    body["preference"] = {
+                        "kind": "choice",
+                        "clip_id": t["clips"][ans.choice]["clip_id"],
+                    }
+                else:
+                    body["preference"] = {"kind": ans.kind}
+            r = _request(client, "POST", "/api/v1/session/answers", headers=me, json=body)
+            if r.status_code not in (200, 201):
+                run.error = f"answer refused: {r.status_code} {r.text}"
+                break
+            acked_at = time.perf_counter()
+            run.answers += 1
+        while True:  # the last answer's update may still be in flight
+            s = _request(client, "GET", f"/api/v1/sessions/{run.session_id}", headers=research)
+            s.raise_for_status()
+            info = s.json()
+            if info["applied"] >= info["answered"] or time.monotonic() > deadline:
+                break
+            time.sleep(poll_s)
+        run.true_phi = info["true_phi"]
+        run.coverage_by_episode = info["metrics"]["coverage_by_episode"]
+        run.si_estimate = [p["estimate"] for p in info["metrics"]["si"]]
+        run.si_error = [p["error"] for p in info["metrics"]["si"]]
+    return run
+
+
+def simulate(
+    url: str,
+    study_id: str,
+    teacher: str,
+    token: str,
+    sessions: int = 1,
+    concurrency: int = 1,
+    seed: int = 0,
+) -> list[SessionRun]:
+    """Run `sessions` simulated participants, `concurrency` at a time."""
+    with ThreadPoolExecutor(max_workers=max(1, concurrency)) as pool:
+        futures = [
+            pool.submit(run_session, url, study_id, teacher, token, seed + i)
+            for i in range(sessions)
+        ]
+        return [f.result() for f in futures]
+
+
+def format_curves(runs: list[SessionRun]) -> str:
+    lines = []
+    for r in runs:
+        lines.append(
+            f"session {r.session_id}: {r.answers} answers, code {r.completion_code}"
+            + (f", error {r.error}" if r.error else "")
+        )
+        if r.coverage_by_episode:
+            lines.append(
+                "  coverage per episode: " + " ".join(f"{c:.2f}" for c in r.coverage_by_episode)
+            )
+        if r.si_error:
+            lines.append(
+                f"  true phi {r.true_phi}; SI error per preference step: "
+                + " ".join(f"{e:.3f}" for e in r.si_error)
+            )
+    return "\n".join(lines)

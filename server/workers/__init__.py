@@ -1,0 +1,1 @@
+"""Workers: render, coach and sysid loops over the job table (call services, never routes)."""

@@ -1,0 +1,157 @@
+"""A worker loop per job kind; run in-process (threads) by `coachlab serve`, or standalone."""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.db import make_engine, make_session_factory, transaction
+from server.models import Job
+from server.services import jobs
+from server.settings import Settings
+
+log = logging.getLogger("coachlab.worker")
+Handler = Callable[[sessionmaker[Session], Job], None]
+
+
+class Worker:
+    """Claims jobs of one kind and processes them until `stop` is set."""
+
+    def __init__(
+        self, kind: str, settings: Settings, factory: sessionmaker[Session] | None = None
+    ) -> None:
+        if kind not in jobs.JOB_KINDS:
+            raise ValueError(f"worker kind must be one of {jobs.JOB_KINDS}, got {kind!r}")
+        self.kind = kind
+        self.settings = settings
+        self.factory = factory or make_session_factory(make_engine(settings))
+        self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{kind}:{threading.get_ident()}"
+        self.stop = threading.Event()
+        self.processed = 0
+        self._ctx: Any = None
+
+    # -- per-kind setup -----------------------------------------------------------------
+    def _setup(self) -> None:
+        import torch
+
+        torch.set_num_threads(1)
+        from server.services.sim import PreferenceSimulator, load_controller
+
+        self._controllers: dict[str, tuple[Any, str]] = {}
+
+        def controller_for(task: str) -> Any:
+            if task not in self._controllers:
+                self._controllers[task] = load_controller(task, self.settings.models_dir)
+            return self._controllers[task][0]
+
+        self._controller_for = controller_for
+        if self.kind == "render":
+            from core.render.renderer import ClipRenderer
+            from server.services.sim import FeedbackSimulator
+
+            s = self.settings
+            self._renderer = ClipRenderer(s.clip_root, s.render_width, s.render_height)
+            self._feedback = FeedbackSimulator(self._renderer, controller_for("wipe"))
+            self._preference = PreferenceSimulator(self._renderer, controller_for)
+        elif self.kind == "sysid":
+            self._probe = PreferenceSimulator(None, controller_for)
+
+    def label(self, task: str) -> str:
+        self._controller_for(task)
+        return self._controllers[task][1]
+
+    # -- the loop -----------------------------------------------------------------------
+    def run_once(self) -> bool:
+        """Claim and process one job; False when there was none."""
+        if self.kind == "render":
+            return self._run_render()
+        return self._run_update()
+
+    def _run_update(self) -> bool:
+        from server.services.learning import coach_job, sysid_job
+
+        job_id = None
+        try:
+            with transaction(self.factory) as db:
+                job = jobs.claim(db, self.kind, self.worker_id, self.settings.job_lease_s)
+                if job is None:
+                    return False
+                job_id = job.id
+                if self.kind == "coach":
+                    coach_job(db, job, self.settings)
+                else:
+                    sysid_job(db, job, self.settings, self._probe_rollout)
+                jobs.finish(job)
+        except Exception:
+            if job_id is None:
+                raise
+            self._fail(job_id, traceback.format_exc())
+        self.processed += 1
+        return True
+
+    def _probe_rollout(self, task: str, phi: float, belief: float, seed: int, ticks: int) -> Any:
+        return self._probe.rollout(task, phi, belief, seed, ticks, render=False)
+
+    def _run_render(self) -> bool:
+        from server.services.rendering import render_feedback, render_preference
+
+        with transaction(self.factory) as db:
+            job = jobs.claim(db, "render", self.worker_id, self.settings.job_lease_s)
+            if job is None:
+                return False
+            db.expunge(job)
+        try:
+            if job.payload["op"] == "feedback":
+                render_feedback(self.factory, job, self._feedback, self.label("wipe"))
+            else:
+                task = "push" if self._is_push(job) else "wipe"
+                render_preference(self.factory, job, self._preference, self.label(task))
+            with transaction(self.factory) as db:
+                fresh = db.get(Job, job.id)
+                assert fresh is not None
+                jobs.finish(fresh)
+        except Exception:
+            self._fail(job.id, traceback.format_exc())
+        self.processed += 1
+        return True
+
+    def _is_push(self, job: Job) -> bool:
+        from server.models import StudySession
+
+        with transaction(self.factory) as db:
+            s = db.get(StudySession, job.session_id)
+            return s is not None and s.study.task == "push"
+
+    def _fail(self, job_id: int, error: str) -> None:
+        log.error("%s job %s failed:\n%s", self.kind, job_id, error)
+        with transaction(self.factory) as db:
+            job = db.get(Job, job_id)
+            if job is not None:
+                job.attempts += 0 if job.status == "running" else 1
+                jobs.finish(job, error)
+
+    def run(self) -> None:
+        self._setup()
+        while not self.stop.is_set():
+            try:
+                busy = self.run_once()
+            except Exception:
+                log.exception("%s worker loop error", self.kind)
+                busy = False
+            if not busy:
+                self.stop.wait(self.settings.worker_poll_s)
+
+
+def start_threads(settings: Settings, kinds: tuple[str, ...] = jobs.JOB_KINDS) -> list[Worker]:
+    """Start one daemon thread per worker kind; set each `.stop` to end them."""
+    workers = [Worker(k, settings) for k in kinds]
+    for w in workers:
+        threading.Thread(target=w.run, name=f"coachlab-{w.kind}", daemon=True).start()
+    return workers

@@ -1,0 +1,56 @@
+// Small fetch wrapper: JSON in and out, bearer auth, errors that say what went wrong.
+
+export const API = "/api/v1";
+
+export class ApiError extends Error {
+  constructor(status, detail) {
+    super(typeof detail === "string" ? detail : JSON.stringify(detail));
+    this.status = status;
+    this.detail = detail;
+  }
+}
+
+/** True when the request never got an HTTP answer (server down, network gone). */
+export class Unreachable extends Error {}
+
+export async function request(method, path, { token, body, signal } = {}) {
+  const headers = { Accept: "application/json" };
+  if (token) headers.Authorization = `Bearer ${token}`;
+  if (body !== undefined) headers["Content-Type"] = "application/json";
+  let response;
+  try {
+    response = await fetch(API + path, {
+      method,
+      headers,
+      body: body === undefined ? undefined : JSON.stringify(body),
+      signal,
+      cache: "no-store",
+    });
+  } catch (err) {
+    if (err.name === "AbortError") throw err;
+    throw new Unreachable(String(err));
+  }
+  // A proxy in front of a stopped server answers 502/503/504: treat that as unreachable.
+  if ([502, 503, 504].includes(response.status)) throw new Unreachable(`HTTP ${response.status}`);
+  const text = await response.text();
+  const data = text ? JSON.parse(text) : null;
+  if (!response.ok) throw new ApiError(response.status, data?.detail ?? data ?? response.statusText);
+  return { status: response.status, data, headers: response.headers };
+}
+
+/** Human-readable reasons from a FastAPI 422 body, keyed by field name. */
+export function fieldErrors(detail) {
+  const out = {};
+  if (!Array.isArray(detail)) return out;
+  for (const item of detail) {
+    const parts = Array.isArray(item.loc) ? item.loc : String(item.loc || "").split(".");
+    const loc = parts.filter((p) => p !== "body" && p !== "");
+    const key = loc.length ? String(loc[0]) : "_";
+    out[key] = (out[key] ? out[key] + "; " : "") + item.msg;
+  }
+  return out;
+}
+
+export function sleep(ms) {
+  return new Promise((resolve) => setTimeout(resolve, ms));
+}

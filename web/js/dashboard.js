@@ -1,0 +1,193 @@
+// Researcher dashboard: token login, studies, a create form, live sessions, plots, export.
+
+import { ApiError, API, fieldErrors, request } from "./api.js";
+
+const $ = (id) => document.getElementById(id);
+const TOKEN_KEY = "coachlab.researcher";
+let token = sessionStorage.getItem(TOKEN_KEY);
+let selectedStudy = null;
+let selectedSession = null;
+let timer = null;
+
+function showError(message) {
+  $("error").textContent = message;
+  $("error").hidden = !message;
+}
+
+const api = (method, path, body) => request(method, path, { token, body });
+
+async function login(candidate) {
+  token = candidate;
+  await api("GET", "/studies"); // 401 if the token is wrong
+  sessionStorage.setItem(TOKEN_KEY, token);
+  $("login").hidden = true;
+  $("app").hidden = false;
+  $("logout").hidden = false;
+  await refreshStudies();
+  timer = setInterval(() => refreshSessions().catch((e) => showError(e.message)), 2000);
+}
+
+function cell(text) {
+  const td = document.createElement("td");
+  td.textContent = text;
+  return td;
+}
+
+async function download(study, format) {
+  const response = await fetch(`${API}/studies/${study.id}/export?format=${format}`, {
+    headers: { Authorization: `Bearer ${token}` },
+  });
+  if (!response.ok) throw new ApiError(response.status, await response.text());
+  const blob = await response.blob();
+  const link = document.createElement("a");
+  link.href = URL.createObjectURL(blob);
+  link.download = `study-${study.id}.${format}`;
+  document.body.append(link);
+  link.click();
+  link.remove();
+}
+
+async function refreshStudies() {
+  const { data } = await api("GET", "/studies");
+  const rows = data.data.map((study) => {
+    const tr = document.createElement("tr");
+    if (selectedStudy?.id === study.id) tr.classList.add("selected");
+    const name = document.createElement("td");
+    const pick = document.createElement("button");
+    pick.className = "secondary";
+    pick.textContent = study.name;
+    pick.setAttribute("aria-label", `Show sessions of ${study.name}`);
+    pick.addEventListener("click", () => selectStudy(study));
+    name.append(pick);
+    const join = document.createElement("td");
+    const a = document.createElement("a");
+    a.href = `/join/${study.id}`;
+    a.textContent = `/join/${study.id}`;
+    join.append(a);
+    const exp = document.createElement("td");
+    for (const format of ["jsonl", "csv"]) {
+      const b = document.createElement("button");
+      b.className = "secondary";
+      b.textContent = format === "jsonl" ? "JSON Lines" : "CSV";
+      b.dataset.export = format;
+      b.addEventListener("click", () => download(study, format).catch((e) => showError(e.message)));
+      exp.append(b);
+    }
+    tr.append(name, cell(study.task), cell(study.mode), cell(String(study.n_sessions)), join, exp);
+    return tr;
+  });
+  $("studies").replaceChildren(...rows);
+  if (!selectedStudy && data.data.length) await selectStudy(data.data[0]);
+}
+
+async function selectStudy(study) {
+  selectedStudy = study;
+  selectedSession = null;
+  $("sessions-study").textContent = `· ${study.name}`;
+  await refreshStudies();
+  await refreshSessions();
+}
+
+async function showPlot(img, path) {
+  const response = await fetch(`${API}${path}`, { headers: { Authorization: `Bearer ${token}` } });
+  if (!response.ok) return;
+  const url = URL.createObjectURL(await response.blob());
+  const old = img.src;
+  img.src = url;
+  img.dataset.loaded = String(Number(img.dataset.loaded || 0) + 1);
+  if (old.startsWith("blob:")) URL.revokeObjectURL(old);
+}
+
+async function refreshSessions() {
+  if (!selectedStudy) return;
+  const { data } = await api("GET", `/studies/${selectedStudy.id}/sessions`);
+  const rows = data.data.map((s) => {
+    const tr = document.createElement("tr");
+    if (selectedSession === s.id) tr.classList.add("selected");
+    const id = document.createElement("td");
+    const pick = document.createElement("button");
+    pick.className = "secondary";
+    pick.textContent = s.id.slice(0, 8);
+    pick.setAttribute("aria-label", `Show plots for session ${s.id}`);
+    pick.addEventListener("click", () => { selectedSession = s.id; refreshSessions(); });
+    id.append(pick);
+    const cov = s.metrics.coverage_by_episode;
+    const si = s.metrics.si;
+    const last = si.length ? si[si.length - 1] : null;
+    tr.dataset.session = s.id;
+    tr.append(
+      id, cell(s.status), cell(`${s.answered} / ${s.budget}`), cell(s.controller),
+      cell(cov.length ? cov[cov.length - 1].toFixed(2) : "—"),
+      cell(last ? `${last.estimate.toFixed(3)} / ${last.error?.toFixed(3) ?? "?"}` : "—"),
+    );
+    return tr;
+  });
+  $("sessions").replaceChildren(...rows);
+  if (!selectedSession && data.data.length) selectedSession = data.data[0].id;
+  $("plots").hidden = !selectedSession;
+  if (selectedSession) {
+    await showPlot($("plot-coverage"), `/sessions/${selectedSession}/plots/coverage.png`);
+    await showPlot($("plot-si"), `/sessions/${selectedSession}/plots/si.png`);
+  }
+}
+
+function formBody(form) {
+  const f = new FormData(form);
+  const num = (k) => (f.get(k) === "" ? undefined : Number(f.get(k)));
+  return {
+    name: String(f.get("name") || "").trim(),
+    task: f.get("task"),
+    mode: f.get("mode"),
+    grid_rows: num("grid_rows"),
+    grid_cols: num("grid_cols"),
+    n_way: num("n_way"),
+    p: num("p"),
+    budget: num("budget"),
+  };
+}
+
+function main() {
+  $("login-form").addEventListener("submit", async (event) => {
+    event.preventDefault();
+    $("login-error").textContent = "";
+    try {
+      await login($("token").value.trim());
+    } catch (err) {
+      token = null;
+      $("login-error").textContent = err instanceof ApiError && err.status === 401
+        ? "That token was not accepted." : `Could not log in: ${err.message}`;
+    }
+  });
+  $("logout").addEventListener("click", () => {
+    sessionStorage.removeItem(TOKEN_KEY);
+    clearInterval(timer);
+    location.reload();
+  });
+  $("study-form").addEventListener("submit", async (event) => {
+    event.preventDefault();
+    const form = event.currentTarget;
+    for (const e of form.querySelectorAll(".field-error")) e.textContent = "";
+    const body = formBody(form);
+    if (!body.name) {
+      form.querySelector('[data-for="name"]').textContent = "Give the study a name.";
+      return;
+    }
+    try {
+      const { data } = await api("POST", "/studies", body);
+      form.reset();
+      await selectStudy(data);
+    } catch (err) {
+      const errors = err instanceof ApiError && err.status === 422
+        ? fieldErrors(err.detail) : { _: err.message };
+      for (const [field, message] of Object.entries(errors)) {
+        const slot = form.querySelector(`[data-for="${field}"]`) || form.querySelector('[data-for="_"]');
+        slot.textContent = message;
+      }
+    }
+  });
+  if (token) {
+    login(token).catch(() => { sessionStorage.removeItem(TOKEN_KEY); token = null; });
+  }
+}
+
+main();

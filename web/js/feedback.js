@@ -1,0 +1,54 @@
+// A feedback step: the clip of the planned move, the grid view, and good/neutral/bad.
+
+import { renderGrid } from "./grid.js";
+import { bindKeys, unbindKeys } from "./keys.js";
+
+const KEYS = { ArrowRight: "1", "+": "1", ArrowDown: "0", "0": "0", ArrowLeft: "-1", "-": "-1" };
+
+export class FeedbackView {
+  constructor() {
+    this.root = document.getElementById("feedback-view");
+    this.video = document.getElementById("step-video");
+    this.wait = document.getElementById("feedback-wait");
+    this.buttons = [...this.root.querySelectorAll("button[data-feedback]")];
+  }
+
+  hide() {
+    this.root.hidden = true;
+  }
+
+  waiting(on) {
+    this.wait.hidden = !on;
+    for (const b of this.buttons) b.disabled = on;
+  }
+
+  ask(query) {
+    const view = query.feedback;
+    this.root.hidden = false;
+    const clip = query.clips[0];
+    if (this.video.getAttribute("src") !== clip.url) {
+      this.video.src = clip.url;
+      this.video.play().catch(() => {});
+    }
+    renderGrid(document.getElementById("grid"), view);
+    const done = view.before.wiped.length;
+    document.getElementById("move-text").textContent =
+      `Planned move: ${view.move}. ${done} of ${view.rows * view.cols} squares wiped ` +
+      `(episode ${view.episode + 1}).`;
+    this.waiting(false);
+    return new Promise((resolve) => {
+      const answer = (value) => {
+        unbindKeys();
+        for (const b of this.buttons) b.onclick = null;
+        resolve({ body: { feedback: value }, position: this.video.currentTime || 0 });
+      };
+      for (const b of this.buttons) {
+        b.onclick = () => answer(Number(b.dataset.feedback));
+      }
+      bindKeys((key) => {
+        const value = KEYS[key];
+        return value === undefined ? null : this.buttons.find((b) => b.dataset.feedback === value);
+      });
+    });
+  }
+}

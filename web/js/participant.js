@@ -1,0 +1,131 @@
+// Participant flow: consent, then queries until the budget is spent, then a thank-you.
+
+import { ApiError, Unreachable, request, sleep } from "./api.js";
+import { FeedbackView } from "./feedback.js";
+import { newAnswerId, Outbox } from "./outbox.js";
+import { PreferenceView } from "./preference.js";
+
+const $ = (id) => document.getElementById(id);
+const studyId = decodeURIComponent(location.pathname.split("/").filter(Boolean).pop());
+const storeKey = `coachlab.session.${studyId}`;
+
+const offline = (on) => { $("offline").hidden = !on; };
+
+function showError(message) {
+  const box = $("error");
+  box.textContent = message;
+  box.hidden = false;
+}
+
+function setProgress(progress) {
+  const { answered, budget } = progress;
+  $("progress-label").textContent = `${answered} / ${budget}`;
+  const bar = $("progress");
+  bar.setAttribute("aria-valuemax", String(budget));
+  bar.setAttribute("aria-valuenow", String(answered));
+  $("progress-fill").style.width = `${budget ? (100 * answered) / budget : 0}%`;
+}
+
+async function join() {
+  const { data } = await request("POST", `/studies/${encodeURIComponent(studyId)}/join`, {
+    body: {},
+  });
+  const session = { token: data.token, session_id: data.session_id };
+  sessionStorage.setItem(storeKey, JSON.stringify(session));
+  return session;
+}
+
+/** GET the next query, waiting out "rendering" and outages. */
+async function nextQuery(token, views) {
+  for (;;) {
+    try {
+      const { data } = await request("GET", "/session/next", { token });
+      offline(false);
+      if (data.status === "rendering") {
+        views.waiting(true);
+        await sleep(1000 * (data.retry_after_s || 0.3));
+        continue;
+      }
+      return data;
+    } catch (err) {
+      if (!(err instanceof Unreachable)) throw err;
+      offline(true);
+      await sleep(1000);
+    }
+  }
+}
+
+function finish(progress) {
+  $("stage").hidden = true;
+  $("done").hidden = false;
+  $("completion-code").textContent = progress.completion_code || "—";
+  setProgress(progress);
+}
+
+async function run(session) {
+  $("intro").hidden = true;
+  $("stage").hidden = false;
+  const outbox = new Outbox(session.session_id, session.token, {
+    onOffline: () => offline(true),
+    onOnline: () => offline(false),
+  });
+  const feedback = new FeedbackView();
+  const preference = new PreferenceView();
+  const views = {
+    waiting(on) { feedback.waiting(on); preference.waiting(on); },
+  };
+  // Answers given before a reload or an outage go first.
+  await outbox.flush();
+  for (;;) {
+    const next = await nextQuery(session.token, views);
+    setProgress(next.progress);
+    if (next.status === "complete") return finish(next.progress);
+    const query = next.query;
+    const view = query.kind === "feedback" ? feedback : preference;
+    (view === feedback ? preference : feedback).hide();
+    const shownAt = new Date().toISOString();
+    const answer = await view.ask(query);
+    outbox.add({
+      answer_id: newAnswerId(),
+      query_id: query.id,
+      ...answer.body,
+      shown_at: shownAt,
+      answered_at: new Date().toISOString(),
+      playback_position_s: answer.position,
+    });
+    view.waiting(true);
+    const ack = await outbox.flush();
+    if (ack) setProgress(ack.progress);
+  }
+}
+
+function main() {
+  const saved = sessionStorage.getItem(storeKey);
+  const consent = $("consent");
+  consent.addEventListener("change", () => { $("start").disabled = !consent.checked; });
+  const start = (session) => run(session).catch((err) => {
+    if (err instanceof ApiError && err.status === 401) {
+      sessionStorage.removeItem(storeKey);
+      showError("Your session has expired. Reload the page to start again.");
+    } else {
+      showError(`Something went wrong: ${err.message}`);
+    }
+  });
+  if (saved) {
+    start(JSON.parse(saved));
+    return;
+  }
+  $("start").addEventListener("click", async () => {
+    $("start").disabled = true;
+    try {
+      start(await join());
+    } catch (err) {
+      $("start").disabled = false;
+      showError(err instanceof ApiError && err.status === 404
+        ? "This study does not exist. Check the link you were given."
+        : `Could not join: ${err.message}`);
+    }
+  });
+}
+
+main();
