@@ -12,6 +12,7 @@ from fastapi.staticfiles import StaticFiles
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db import make_engine, make_session_factory
+from server.middleware import BodyLimit, SecurityHeaders
 from server.routes import clips, pages, participant, research, studies
 from server.schemas import HealthPublic
 from server.settings import Settings, get_settings
@@ -30,13 +31,16 @@ def create_app(
     )
     app.state.settings = settings
     app.state.session_factory = session_factory or make_session_factory(make_engine(settings))
-    if settings.cors_origins:
+    if settings.cors_origins:  # closed unless origins are configured; bearer tokens, no cookies
         app.add_middleware(
             CORSMiddleware,
             allow_origins=settings.cors_origins,
-            allow_methods=["*"],
-            allow_headers=["*"],
+            allow_credentials=False,
+            allow_methods=["GET", "POST"],
+            allow_headers=["Authorization", "Content-Type"],
         )
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(SecurityHeaders, hsts_seconds=settings.hsts_seconds)  # outermost
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:

@@ -21,12 +21,26 @@ def session_plot_png(session: SessionPublic, kind: PlotKind) -> bytes:
     m = session.metrics
     if kind == "coverage":
         episodes = list(range(1, len(m.coverage_by_episode) + 1))
-        ax.plot(episodes, m.coverage_by_episode, marker="o", color="#0b5cad")
+        ax.plot(
+            episodes, m.coverage_by_episode, marker="o", color="#0b5cad", label="finished episodes"
+        )
+        if m.current_episode_coverage is not None:
+            # The episode under way, so the plot moves with every answer.
+            ax.plot(
+                [len(episodes) + 1],
+                [m.current_episode_coverage],
+                marker="o",
+                markerfacecolor="white",
+                color="#0b5cad",
+                ls="none",
+                label="current episode",
+            )
+            ax.legend(loc="lower right", fontsize=8, frameon=False)
         ax.set_ylim(0, 1.05)
         ax.set_xlabel("episode")
         ax.set_ylabel("fraction of cells wiped")
-        if not episodes:
-            ax.text(0.5, 0.5, "no finished episode yet", ha="center", transform=ax.transAxes)
+        if not episodes and m.current_episode_coverage is None:
+            ax.text(0.5, 0.5, "no step answered yet", ha="center", transform=ax.transAxes)
     else:
         steps = [p.step for p in m.si]
         ax.plot(steps, [p.estimate for p in m.si], marker="o", color="#0b5cad", label="SI estimate")

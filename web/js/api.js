@@ -38,11 +38,17 @@ export async function request(method, path, { token, body, signal } = {}) {
   return { status: response.status, data, headers: response.headers };
 }
 
-/** Human-readable reasons from a FastAPI 422 body, keyed by field name. */
+/** Human-readable reasons from a 422 body, keyed by field name ("_" for the form). */
 export function fieldErrors(detail) {
   const out = {};
   if (!Array.isArray(detail)) return out;
   for (const item of detail) {
+    if (typeof item === "string") {
+      // A domain check: "n_way=1 must be ..." belongs to its field, others to the form.
+      const key = item.match(/^([a-z_]+)=/)?.[1] ?? "_";
+      out[key] = (out[key] ? out[key] + "; " : "") + item;
+      continue;
+    }
     const parts = Array.isArray(item.loc) ? item.loc : String(item.loc || "").split(".");
     const loc = parts.filter((p) => p !== "body" && p !== "");
     const key = loc.length ? String(loc[0]) : "_";

@@ -24,7 +24,12 @@ async function login(candidate) {
   $("app").hidden = false;
   $("logout").hidden = false;
   await refreshStudies();
-  timer = setInterval(() => refreshSessions().catch((e) => showError(e.message)), 2000);
+  let ticks = 0;
+  timer = setInterval(() => {
+    ticks += 1;
+    const work = ticks % 3 === 0 ? refreshStudies() : refreshSessions();
+    work.catch((e) => showError(e.message));
+  }, 2000);
 }
 
 function cell(text) {
@@ -91,9 +96,11 @@ async function selectStudy(study) {
 async function showPlot(img, path) {
   const response = await fetch(`${API}${path}`, { headers: { Authorization: `Bearer ${token}` } });
   if (!response.ok) return;
-  const url = URL.createObjectURL(await response.blob());
+  const blob = await response.blob();
+  const url = URL.createObjectURL(blob);
   const old = img.src;
   img.src = url;
+  img.dataset.bytes = String(blob.size);
   img.dataset.loaded = String(Number(img.dataset.loaded || 0) + 1);
   if (old.startsWith("blob:")) URL.revokeObjectURL(old);
 }

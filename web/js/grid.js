@@ -2,7 +2,7 @@
 
 const SVG = "http://www.w3.org/2000/svg";
 // (Δrow, Δcol) of each move, as in core/planner/grid.py.
-const MOVE = { up: [1, 0], down: [-1, 0], left: [0, -1], right: [0, 1] };
+const MOVE = { up: [1, 0], down: [-1, 0], left: [0, 1], right: [0, -1] };
 
 function el(name, attrs) {
   const node = document.createElementNS(SVG, name);
@@ -11,20 +11,20 @@ function el(name, attrs) {
 }
 
 /**
- * Rows grow along +x (away from the robot base), columns along +y. The desk camera
- * looks along +y with +x to the right, so rows run left to right on screen and
- * columns bottom to top, as the participant sees the desk in the clip.
+ * The desk seen from above with the robot at the bottom, as core/planner/grid.py
+ * names the moves: rows grow away from the robot (up on screen), columns grow along
+ * +y (to the left on screen), so "up" and "left" mean what they say here.
  */
 export function renderGrid(container, view) {
   const { rows, cols, before, goal_cell: goal, move } = view;
   const size = 40;
   const svg = el("svg", {
-    viewBox: `0 0 ${rows * size + 2} ${cols * size + 2}`,
+    viewBox: `0 0 ${cols * size + 2} ${rows * size + 2}`,
     role: "img",
     "aria-label": `Grid ${rows} by ${cols}: ${before.wiped.length} of ${rows * cols} cells wiped; the robot plans to move ${move}.`,
   });
   const wiped = new Set(before.wiped.map(([r, c]) => `${r},${c}`));
-  const xy = (r, c) => [r * size + 1, (cols - 1 - c) * size + 1];
+  const xy = (r, c) => [(cols - 1 - c) * size + 1, (rows - 1 - r) * size + 1];
   for (let r = 0; r < rows; r++) {
     for (let c = 0; c < cols; c++) {
       const [x, y] = xy(r, c);
@@ -44,8 +44,8 @@ export function renderGrid(container, view) {
   const [x, y] = xy(cr, cc);
   svg.append(el("circle", { cx: x + size / 2, cy: y + size / 2, r: size / 4, fill: "#1b1f24" }));
   const [dr, dc] = MOVE[move];
-  const x2 = x + size / 2 + dr * size * 0.7;
-  const y2 = y + size / 2 - dc * size * 0.7;
+  const x2 = x + size / 2 - dc * size * 0.7;
+  const y2 = y + size / 2 - dr * size * 0.7;
   svg.append(el("line", {
     x1: x + size / 2, y1: y + size / 2, x2, y2, stroke: "#e69138", "stroke-width": 4,
     "stroke-linecap": "round",

@@ -81,6 +81,9 @@ async function run(session) {
     setProgress(next.progress);
     if (next.status === "complete") return finish(next.progress);
     const query = next.query;
+    // Which query is on screen: lets tests and assistive tools follow the flow.
+    $("stage").dataset.query = query.id;
+    $("stage").dataset.kind = query.kind;
     const view = query.kind === "feedback" ? feedback : preference;
     (view === feedback ? preference : feedback).hide();
     const shownAt = new Date().toISOString();

@@ -1,0 +1,109 @@
+"""A researcher in a real Chromium: log in, create a study, watch a session, export."""
+
+from __future__ import annotations
+
+import csv
+import io
+import uuid
+from typing import Any
+
+import httpx
+import pytest
+
+from tests.browser.conftest import TOKEN, ServerProcess, screenshot
+
+pytestmark = pytest.mark.browser
+
+
+def answer_feedback(server: ServerProcess, study_id: str, n: int) -> list[str]:
+    """A participant answering through the API; returns the acknowledged answer ids."""
+    base = f"{server.url}/api/v1"
+    with httpx.Client(base_url=base, timeout=60.0) as c:
+        token = c.post(f"/studies/{study_id}/join", json={}).json()["token"]
+        auth = {"Authorization": f"Bearer {token}"}
+        ids: list[str] = []
+        while len(ids) < n:
+            nxt = c.get("/session/next", headers=auth).json()
+            if nxt["status"] != "ready":
+                continue
+            answer_id = uuid.uuid4().hex
+            r = c.post(
+                "/session/answers",
+                headers=auth,
+                json={
+                    "answer_id": answer_id,
+                    "query_id": nxt["query"]["id"],
+                    "feedback": 1,
+                },
+            )
+            assert r.status_code == 201, r.text
+            ids.append(answer_id)
+        return ids
+
+
+def test_researcher_dashboard_flow(server: ServerProcess, page: Any) -> None:
+    page.goto(f"{server.url}/dashboard")
+    page.fill("#token", "wrong-token")
+    page.press("#token", "Enter")
+    page.wait_for_selector("#login-error:has-text('not accepted')")
+    page.fill("#token", TOKEN)
+    page.press("#token", "Enter")
+    page.wait_for_selector("#app:not([hidden])")
+
+    # The form validates like the API: an empty name is refused, a bad grid is 422.
+    page.click("#study-form button[type=submit]")
+    assert "name" in page.inner_text('[data-for="name"]')
+    page.fill('#study-form [name="name"]', "Dashboard study")
+    page.fill('#study-form [name="grid_rows"]', "1")
+    page.click("#study-form button[type=submit]")
+    page.wait_for_selector('#study-form [data-for="_"]:not(:empty)')
+    assert "rows=1" in page.inner_text('#study-form [data-for="_"]')
+    page.fill('#study-form [name="n_way"]', "1")
+    page.fill('#study-form [name="grid_rows"]', "3")
+    page.click("#study-form button[type=submit]")
+    page.wait_for_selector('#study-form [data-for="n_way"]:not(:empty)')
+    page.fill('#study-form [name="n_way"]', "2")
+    page.fill('#study-form [name="grid_cols"]', "3")
+    page.fill('#study-form [name="budget"]', "4")
+    page.click("#study-form button[type=submit]")
+    page.wait_for_selector("#studies button:has-text('Dashboard study')")
+    page.wait_for_selector("#sessions-study:has-text('Dashboard study')")
+
+    with server.api() as c:
+        study = next(s for s in c.get("/studies").json()["data"] if s["name"] == "Dashboard study")
+    assert study["config"]["grid_rows"] == 3 and study["config"]["budget"] == 4
+
+    acked = answer_feedback(server, study["id"], 3)
+    with server.api() as c:
+        session_id = c.get(f"/studies/{study['id']}/sessions").json()["data"][0]["id"]
+        png_after = c.get(f"/sessions/{session_id}/plots/coverage.png").content
+    page.wait_for_selector("#sessions tr", timeout=20_000)
+    page.wait_for_function(
+        "() => document.querySelector('#sessions tr td:nth-child(3)')?.textContent === '3 / 4'",
+        timeout=20_000,
+    )
+    loads = page.evaluate("Number(document.getElementById('plot-coverage').dataset.loaded)")
+    page.wait_for_function(
+        "(n) => Number(document.getElementById('plot-coverage').dataset.loaded) > n "
+        "&& document.getElementById('plot-coverage').naturalWidth > 100",
+        arg=loads,
+        timeout=20_000,
+    )
+    # The page shows the plot of the session as it is now (3 answers in).
+    page.wait_for_function(
+        "(n) => Math.abs(Number(document.getElementById('plot-coverage').dataset.bytes) - n) < 200",
+        arg=len(png_after),
+        timeout=20_000,
+    )
+    screenshot(page, "dashboard")
+
+    row = page.locator("#studies tr", has_text="Dashboard study")
+    with page.expect_download() as download_info:
+        row.locator("button[data-export=csv]").click()
+    with open(download_info.value.path()) as fh:
+        text = fh.read()
+    rows = list(csv.DictReader(io.StringIO(text)))
+    assert len(rows) == len(acked)
+    id_column = next(k for k in rows[0] if k in ("answer_id", "id"))
+    assert sorted(r[id_column] for r in rows) == sorted(acked)
+    assert page.js_errors == []
