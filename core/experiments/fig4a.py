@@ -67,9 +67,11 @@ class Fig4aConfig:
 
 
 FULL = Fig4aConfig()
+# --quick: the claims' direction in well under a minute (no mistake-rate runs).
 QUICK = Fig4aConfig(
     episodes=12,
     seeds=2,
+    mistake_rates=(),
     mistake_seeds=1,
     untrained_seeds=1,
     flat_mistakes=False,
@@ -221,9 +223,13 @@ def _run_all(cfg: Fig4aConfig, jobs: list[_Job]) -> list[_Result]:
         return list(pool.map(_run_job, [cfg] * len(jobs), jobs))
 
 
-def _first_reaching(mean: list[float], target: float) -> int | None:
-    """1-based episode at which the seed-mean coverage first reaches `target`."""
-    return next((i + 1 for i, v in enumerate(mean) if v >= target), None)
+def _first_reaching(mean: list[float], target: float, window: int = 1) -> int | None:
+    """1-based episode at which the seed-mean coverage, averaged over the last `window`
+    episodes, first reaches `target` (window 1: a single episode's mean)."""
+    for i in range(window - 1, len(mean)):
+        if np.mean(mean[i - window + 1 : i + 1]) >= target:
+            return i + 1
+    return None
 
 
 def _plot(path: Path, summary: dict[str, Any]) -> None:
@@ -253,7 +259,10 @@ def _plot(path: Path, summary: dict[str, Any]) -> None:
         ax.set_xlabel("episode")
         ax.set_ylim(0, 1.05)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+        if keys:
+            ax.legend(fontsize=8, loc="lower right")
+        else:
+            ax.text(0.5, 0.5, "no mistake-rate runs (--quick)", ha="center", transform=ax.transAxes)
     axes[0].set_ylabel("fraction of cells wiped")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -278,6 +287,7 @@ def run(out: Path, quick: bool = False, seed: int = 0, cfg: Fig4aConfig | None =
 
     h, f, u = curve("hierarchical"), curve("pretrained_coach"), curve("hierarchical_untrained")
     reach = _first_reaching(h["mean_coverage"], TARGET_COVERAGE)
+    reach5 = _first_reaching(h["mean_coverage"], TARGET_COVERAGE, window=5)
     h_cum = np.cumsum([r.feedback_nonzero for r in groups["hierarchical"]], axis=1)
     f_starts = [r.start for r in groups["pretrained_coach"]]
     summary: dict[str, Any] = {
@@ -293,8 +303,13 @@ def run(out: Path, quick: bool = False, seed: int = 0, cfg: Fig4aConfig | None =
                 None if reach is None else round(float(h_cum[:, reach - 1].mean()), 1)
             ),
             "hierarchical_episode_reaching_0.9": reach,
+            "hierarchical_until_0.9_over_5_episodes": (
+                None if reach5 is None else round(float(h_cum[:, reach5 - 1].mean()), 1)
+            ),
+            "hierarchical_episode_reaching_0.9_over_5_episodes": reach5,
             "note": "non-zero f per seed summed over its episodes, mean over seeds; "
-            "'until_0.9' sums episodes 1..hierarchical_episode_reaching_0.9",
+            "'until_0.9' sums episodes 1..E, E the first episode whose seed-mean coverage "
+            "(or its mean over that episode and the 4 before) is >= 0.9",
         },
         "hierarchical_untrained": u,
         "hierarchical_mean_steps": _mean_list([r.steps for r in groups["hierarchical"]]),
@@ -330,6 +345,7 @@ def run(out: Path, quick: bool = False, seed: int = 0, cfg: Fig4aConfig | None =
         "hierarchical_first5_coverage": round(float(h_mean[:tail].mean()), 4),
         "hierarchical_last5_coverage": round(float(h_mean[-tail:].mean()), 4),
         "hierarchical_reaches_0.9_within_30": reach is not None and reach <= 30,
+        "hierarchical_reaches_0.9_over_5_episodes_within_30": reach5 is not None and reach5 <= 30,
         "hierarchical_untrained_coverage": round(float(np.mean(u["mean_coverage"])), 4),
         "pretrained_coach_start_coverage": f_start,
         "pretrained_coach_first5_coverage": round(float(f_mean[:tail].mean()), 4),
