@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed-dev
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: serve test lint bench figures clean
+.PHONY: serve test test-faults lint bench figures clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -25,6 +25,13 @@ test: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 	$(BIN)/pytest -q -n 2
+
+# The repeated kill -9 test at full count (12 kills) on SQLite and PostgreSQL, and the
+# Schemathesis run with more examples; `make test` runs 4 kills on SQLite.
+test-faults: $(STAMP)
+	COACHLAB_FAULT_KILLS=12 COACHLAB_FAULT_BACKENDS=sqlite,postgres \
+	  $(BIN)/pytest -q -s tests/server/test_faults.py
+	COACHLAB_FUZZ_EXAMPLES=100 $(BIN)/pytest -q tests/server/test_fuzz.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check . && $(BIN)/mypy

@@ -12,6 +12,8 @@ from pathlib import Path
 BENCHMARKS: dict[str, str] = {
     "sim": "core.bench.sim",
     "render": "core.bench.render",
+    "load": "server.bench_load",
+    "api": "server.bench_api",
 }
 
 

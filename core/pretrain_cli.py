@@ -44,7 +44,19 @@ class SysidDataConfig:
 
 FULL = {
     "wipe": (ImitationConfig(expert_episodes=150, dagger_episodes=50, epochs=40), 300),
-    "push": (ImitationConfig(expert_episodes=150, dagger_episodes=60, epochs=30), 200),
+    # Push: 5 DAgger rounds with less of P executed (0.3, halving), and the end of the
+    # stroke (touching the cube in the end zone, where x_0 must stop) weighted ×3.
+    "push": (
+        ImitationConfig(
+            expert_episodes=150,
+            dagger_rounds=5,
+            dagger_episodes=60,
+            expert_mix=0.3,
+            epochs=30,
+            end_weight=3.0,
+        ),
+        200,
+    ),
 }
 QUICK = ImitationConfig(expert_episodes=20, dagger_rounds=1, dagger_episodes=10, epochs=10)
 SI_FULL = PretrainConfig(epochs=40, batch_size=256)

@@ -9,12 +9,13 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db import make_engine, make_session_factory
 from server.middleware import BodyLimit, SecurityHeaders
 from server.routes import clips, pages, participant, research, studies
-from server.schemas import HealthPublic
+from server.schemas import ErrorPublic, HealthPublic
 from server.settings import Settings, get_settings
 
 VERSION = "0.1.0"
@@ -28,6 +29,10 @@ def create_app(
         title="CoachLab",
         version=VERSION,
         description="Teach a simulated UR5e with feedback (COACH) and preferences (SI).",
+        responses={
+            400: {"model": ErrorPublic, "description": "unreadable body or Content-Length"},
+            413: {"model": ErrorPublic, "description": "request body over the size limit"},
+        },
     )
     app.state.settings = settings
     app.state.session_factory = session_factory or make_session_factory(make_engine(settings))
@@ -45,10 +50,19 @@ def create_app(
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
         reasons: list[dict[str, Any]] = []
-        for e in exc.errors():
-            loc = ".".join(str(p) for p in e.get("loc", ()))
-            reasons.append({"loc": loc, "msg": e.get("msg"), "type": e.get("type")})
+        for e in exc.errors():  # FastAPI's documented ValidationError shape, nothing more
+            loc = [p if isinstance(p, int) else str(p) for p in e.get("loc", ())]
+            reasons.append({"loc": loc, "msg": str(e.get("msg")), "type": str(e.get("type"))})
         return JSONResponse({"detail": reasons}, status_code=422)
+
+    @app.exception_handler(IntegrityError)
+    async def _conflict(_: Request, exc: IntegrityError) -> JSONResponse:
+        # Two concurrent writers raced for one unique row (e.g. the same answer id from two
+        # sessions): the loser's transaction rolled back; a retry gets the settled answer.
+        return JSONResponse(
+            {"detail": "a concurrent request wrote the same record; retry to see its result"},
+            status_code=409,
+        )
 
     api = APIRouter(prefix="/api/v1")
     api.include_router(studies.router)

@@ -25,10 +25,25 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     serve.add_argument(
         "--no-pretrain", action="store_true", help="skip pretraining even if no checkpoints exist"
     )
+    serve.add_argument(
+        "--quick-pretrain",
+        action="store_true",
+        help="if checkpoints are missing, make tiny ones (`pretrain --quick`, ~10 s a task) "
+        "instead of the full models (~1-3 min a task)",
+    )
+    serve.add_argument(
+        "--render-workers",
+        type=int,
+        default=2,
+        metavar="N",
+        help="render workers as separate processes (`coachlab worker render`), so rendering "
+        "does not share the API's GIL (default 2; 0: one render thread in this process)",
+    )
     serve.set_defaults(func=_serve)
 
     worker = sub.add_parser("worker", help="run one worker against the configured database")
     worker.add_argument("kind", choices=JOB_KINDS)
+    worker.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
     worker.set_defaults(func=_worker)
 
     sim = sub.add_parser("simulate", help="simulated participants through the HTTP API")
@@ -43,6 +58,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     sim.add_argument("--json", type=Path, default=None, help="also write the runs as JSON")
     sim.set_defaults(func=_simulate)
+
+    researcher = sub.add_parser("researcher", help="researcher accounts (own tokens and studies)")
+    rsub = researcher.add_subparsers(dest="researcher_cmd", required=True)
+    radd = rsub.add_parser("add", help="add a researcher and print its token (shown once)")
+    radd.add_argument("name")
+    radd.add_argument("--json", action="store_true", help="print {id, name, token} as JSON")
+    radd.set_defaults(func=_researcher_add)
+    rlist = rsub.add_parser("list", help="list researchers (ids and names; tokens are hashed)")
+    rlist.set_defaults(func=_researcher_list)
 
     _register_bench(sub)
 
@@ -71,7 +95,7 @@ def _register_bench(sub: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(func=run)
 
 
-def _pretrain_if_needed(settings: object) -> None:
+def _pretrain_if_needed(settings: object, quick: bool = False) -> None:
     from core.policy.learned import checkpoint_path
     from server.settings import Settings
 
@@ -95,8 +119,14 @@ def _pretrain_if_needed(settings: object) -> None:
         )
         return
     for task in missing:
-        print(f"pretraining {task} (no checkpoint yet; progress follows) ...", flush=True)
+        kind = "quick" if quick else "full (~1-3 min)"
+        print(
+            f"pretraining {task}: no checkpoint yet, {kind} `coachlab pretrain --task {task}`"
+            " (progress follows) ...",
+            flush=True,
+        )
         cmd = [sys.executable, "-m", "core.cli", "pretrain", "--task", task]
+        cmd += ["--quick"] if quick else []
         if settings.models_dir is not None:
             cmd += ["--models-dir", str(settings.models_dir)]
         rc = subprocess.call(cmd)
@@ -119,12 +149,20 @@ def _serve(args: argparse.Namespace) -> int:
     host = args.host or settings.host
     port = args.port or settings.port
     if not args.no_pretrain:
-        _pretrain_if_needed(settings)
+        _pretrain_if_needed(settings, quick=args.quick_pretrain)
     migrate(settings)
     factory = make_session_factory(make_engine(settings))
     demos = bootstrap(settings, factory)
     app = create_app(settings, factory)
-    workers = [] if args.no_workers else start_threads(settings)
+    procs: list[subprocess.Popen[bytes]] = []
+    if args.no_workers:
+        workers = []
+    elif args.render_workers > 0:
+        workers = start_threads(settings, ("coach", "sysid"))
+        cmd = [sys.executable, "-m", "core.cli", "worker", "render", "--exit-with-parent"]
+        procs = [subprocess.Popen(cmd) for _ in range(args.render_workers)]
+    else:
+        workers = start_threads(settings)
     url = f"http://{host}:{port}"
     print(f"CoachLab at {url}  (API docs {url}/docs)", flush=True)
     for s in demos:
@@ -138,11 +176,20 @@ def _serve(args: argparse.Namespace) -> int:
         print(f"  researcher token: {settings.researcher_token}{note}", flush=True)
     if workers:
         print(f"  workers in-process: {', '.join(w.kind for w in workers)}", flush=True)
+    if procs:
+        print(f"  render worker processes: {', '.join(str(p.pid) for p in procs)}", flush=True)
     try:
         uvicorn.run(app, host=host, port=port, log_level="warning")
     finally:
         for w in workers:
             w.stop.set()
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
     return 0
 
 
@@ -153,9 +200,54 @@ def _worker(args: argparse.Namespace) -> int:
     from server.workers.runner import Worker
 
     w = Worker(args.kind, Settings())
+    if args.exit_with_parent:  # started by `coachlab serve`: end when it does
+        import signal
+        import threading
+
+        parent = os.getppid()
+
+        def watch() -> None:
+            while not w.stop.wait(1.0):
+                if os.getppid() != parent:
+                    w.stop.set()
+
+        threading.Thread(target=watch, daemon=True).start()
+        signal.signal(signal.SIGTERM, lambda *_: w.stop.set())
     print(f"coachlab worker {args.kind} ({w.worker_id}) polling", flush=True)
     with contextlib.suppress(KeyboardInterrupt):
         w.run()
+    return 0
+
+
+def _researcher_add(args: argparse.Namespace) -> int:
+    from server.bootstrap import migrate
+    from server.db import make_engine, make_session_factory, transaction
+    from server.services.researchers import add_researcher
+    from server.settings import Settings
+
+    settings = Settings()
+    migrate(settings)
+    with transaction(make_session_factory(make_engine(settings))) as db:
+        r, token = add_researcher(db, args.name)
+        rid, name = r.id, r.name
+    if args.json:
+        print(json.dumps({"id": rid, "name": name, "token": token}))
+    else:
+        print(f"researcher {name} ({rid})\ntoken (shown once, stored hashed): {token}")
+    return 0
+
+
+def _researcher_list(args: argparse.Namespace) -> int:
+    from server.bootstrap import migrate
+    from server.db import make_engine, make_session_factory, transaction
+    from server.services.researchers import list_researchers
+    from server.settings import Settings
+
+    settings = Settings()
+    migrate(settings)
+    with transaction(make_session_factory(make_engine(settings))) as db:
+        for r in list_researchers(db):
+            print(f"{r.id}  {r.name}  {r.created_at:%Y-%m-%d %H:%M}")
     return 0
 
 

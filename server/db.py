@@ -7,6 +7,7 @@ on the busy timeout instead. PostgreSQL uses row locks (FOR UPDATE SKIP LOCKED).
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -44,9 +45,50 @@ def make_engine(settings: Settings) -> Engine:
         cur.execute("PRAGMA busy_timeout=30000")
         cur.close()
 
+    # Writers of this process queue on a lock instead of on SQLite's busy handler, whose
+    # growing sleeps (up to 100 ms a try) starve unlucky threads: p99 of an answer post
+    # drops from seconds to milliseconds under load. Other processes still use the handler.
+    writer = threading.Lock()
+
     @event.listens_for(engine, "begin")
     def _on_begin(conn: Any) -> None:
-        conn.exec_driver_sql("BEGIN IMMEDIATE")
+        held = writer.acquire(timeout=30.0)  # past that, fall back on the busy handler
+        conn.info["coachlab_writer"] = held
+        try:
+            conn.exec_driver_sql("BEGIN IMMEDIATE")
+        except BaseException:
+            _release(conn)
+            raise
+
+    def _release(conn: Any) -> None:
+        if not conn.invalidated and conn.info.pop("coachlab_writer", False):
+            writer.release()  # (an invalidated connection's lock goes back via _reclaim)
+
+    def _end(sql: str) -> Any:
+        def _finish(conn: Any) -> None:
+            # End the transaction here, then let the next writer in (SQLAlchemy's own
+            # commit()/rollback() that follows is a no-op on an idle sqlite3 connection).
+            if conn.invalidated:
+                return
+            try:
+                dbapi = conn.connection.driver_connection
+                if dbapi.in_transaction:
+                    dbapi.execute(sql)
+            finally:
+                _release(conn)
+
+        return _finish
+
+    event.listen(engine, "commit", _end("COMMIT"))
+    event.listen(engine, "rollback", _end("ROLLBACK"))
+
+    def _reclaim(_dbapi_conn: Any, record: Any, *_: Any) -> None:
+        # Safety net: a connection back in the pool (or dropped) never keeps the lock.
+        if record is not None and record.info.pop("coachlab_writer", False):
+            writer.release()
+
+    for name in ("checkin", "invalidate", "close"):
+        event.listen(engine, name, _reclaim)
 
     return engine
 

@@ -2,38 +2,45 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import AsyncIterator
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, status
+from fastapi.concurrency import run_in_threadpool
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.models import Researcher, StudySession
-from server.security import hash_token
-from server.services.participation import session_by_token
+from server.security import hash_token, looks_like_token, token_matches
 from server.settings import Settings
 
 bearer = HTTPBearer(auto_error=False)
 
 
-def get_settings_dep(request: Request) -> Settings:
+async def get_settings_dep(request: Request) -> Settings:  # no I/O: no threadpool hop
     settings: Settings = request.app.state.settings
     return settings
 
 
-def get_db(request: Request) -> Iterator[Session]:
+async def get_db(request: Request) -> AsyncIterator[Session]:
     """A session per request. Routes that write call `db.commit()` themselves before they
-    return, so a response is only sent for what is committed; anything else rolls back."""
+    return, so a response is only sent for what is committed; anything else rolls back.
+
+    Async so that opening and closing it costs no threadpool hop (creating a Session does
+    no I/O); only a transaction still open at the end is finished, in the threadpool."""
     factory = request.app.state.session_factory
-    with factory() as db:
-        try:
-            yield db
-            db.commit()
-        except Exception:
-            db.rollback()
-            raise
+    db = factory()
+    try:
+        yield db
+        if db.in_transaction():
+            await run_in_threadpool(db.commit)
+    except BaseException:
+        if db.in_transaction():
+            await run_in_threadpool(db.rollback)
+        raise
+    finally:
+        await run_in_threadpool(db.close) if db.in_transaction() else db.close()
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
@@ -50,19 +57,31 @@ def _unauthorized(what: str) -> HTTPException:
 
 
 def get_researcher(db: SessionDep, creds: Credentials) -> Researcher:
-    if creds is None:
+    """The researcher whose token this is; it sees and changes only its own studies."""
+    if creds is None or not looks_like_token(creds.credentials):
         raise _unauthorized("researcher")
-    r = db.scalar(select(Researcher).where(Researcher.token_hash == hash_token(creds.credentials)))
-    if r is None:
+    token = creds.credentials
+    r = db.scalar(select(Researcher).where(Researcher.token_hash == hash_token(token)))
+    if r is None or not token_matches(token, r.token_hash):
         raise _unauthorized("researcher")
     return r
 
 
-def get_participant(db: SessionDep, creds: Credentials) -> StudySession:
-    if creds is None:
+def get_participant(request: Request, db: SessionDep, creds: Credentials) -> StudySession:
+    """The one session this participant token belongs to.
+
+    For writes the session row is locked (`SELECT ... FOR UPDATE` on PostgreSQL; SQLite
+    transactions are BEGIN IMMEDIATE already), so one session's answers are stored one
+    at a time: the check-then-insert of an answer cannot race a concurrent retry.
+    """
+    if creds is None or not looks_like_token(creds.credentials):
         raise _unauthorized("participant session")
-    s = session_by_token(db, creds.credentials)
-    if s is None:
+    token = creds.credentials
+    stmt = select(StudySession).where(StudySession.token_hash == hash_token(token))
+    if request.method not in ("GET", "HEAD"):
+        stmt = stmt.with_for_update()
+    s = db.scalar(stmt)
+    if s is None or not token_matches(token, s.token_hash):
         raise _unauthorized("participant session")
     return s
 

@@ -46,8 +46,15 @@ class Served:
 
 @contextmanager
 def serve_subprocess(
-    root: Path | None = None, token: str = "harness-researcher-token", startup_s: float = 60.0
+    root: Path | None = None,
+    token: str = "harness-researcher-token",
+    startup_s: float = 60.0,
+    models_dir: Path | None = None,
+    extra_env: dict[str, str] | None = None,
+    serve_args: tuple[str, ...] = ("--no-pretrain",),
 ) -> Iterator[Served]:
+    """`models_dir`: pretrained checkpoints to serve with (default: an empty folder, so the
+    arm runs the expert P and SI starts fresh); `extra_env`: more COACHLAB_* settings."""
     tmp = None
     if root is None:
         tmp = tempfile.TemporaryDirectory(prefix="coachlab-")
@@ -59,8 +66,9 @@ def serve_subprocess(
         "COACHLAB_RESEARCHER_TOKEN": token,
         "COACHLAB_DATA_DIR": str(root / "data"),
         "COACHLAB_DATABASE_URL": f"sqlite:///{root / 'data' / 'coachlab.db'}",
-        "COACHLAB_MODELS_DIR": str(root / "models"),
+        "COACHLAB_MODELS_DIR": str(models_dir if models_dir is not None else root / "models"),
         "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+        **(extra_env or {}),
     }
     log = root / "serve.log"
     with log.open("w") as out:
@@ -74,7 +82,7 @@ def serve_subprocess(
                 "127.0.0.1",
                 "--port",
                 str(port),
-                "--no-pretrain",
+                *serve_args,
             ],
             env=env,
             stdout=out,

@@ -61,6 +61,13 @@ class StudyConfig(Strict):
     clip_ticks: int | None = Field(
         default=None, ge=5, le=400, description="Preference clip length in 20 Hz ticks"
     )
+    seed: int | None = Field(
+        default=None,
+        ge=0,
+        le=2**31 - 1,
+        description="Reproducible sessions: the n-th session's seed derives from (seed, n) "
+        "(default: a random seed per session)",
+    )
 
 
 class StudyCreate(StudyConfig):

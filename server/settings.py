@@ -35,13 +35,18 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = 8000
     cors_origins: list[str] = Field(default_factory=list)
-    """Origins allowed by CORS; empty (closed) by default."""
+    """Origins allowed by CORS; empty (closed) by default. Never with credentials."""
+    max_body_bytes: int = Field(default=64 * 1024, ge=1024)
+    """Largest request body accepted; larger ones get 413 before any handler runs."""
+    hsts_seconds: int = Field(default=0, ge=0)
+    """Strict-Transport-Security max-age on every response (0: off; set it behind TLS)."""
     render_width: int = 320
     render_height: int = 240
     worker_poll_s: float = 0.02
     """How often an idle worker looks for a job."""
-    job_lease_s: float = 60.0
-    """A claimed job whose worker vanished is re-claimable after this long."""
+    job_lease_s: float = Field(default=60.0, gt=0)
+    """A claimed render job whose worker vanished (no heartbeat) is re-claimable after this
+    long; a live worker renews its lease every lease/3 s."""
     retry_after_s: int = 1
     """Retry-After (s) on a 202 'rendering' reply to GET next."""
     session_cache: int = 64

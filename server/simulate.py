@@ -28,12 +28,13 @@ class SessionRun:
     session_id: str
     answers: int = 0
     feedback_waits: list[float] = field(default_factory=list)
-    """Seconds from an acknowledged answer to the next query being ready (feedback next)."""
+    """Seconds from sending an answer to the next query being ready (a feedback step next)."""
     preference_waits: list[float] = field(default_factory=list)
     coverage_by_episode: list[float] = field(default_factory=list)
     si_error: list[float] = field(default_factory=list)
     si_estimate: list[float] = field(default_factory=list)
     true_phi: float | None = None
+    controller: str | None = None
     completion_code: str | None = None
     error: str | None = None
 
@@ -48,6 +49,24 @@ def _request(client: httpx.Client, method: str, url: str, **kw: Any) -> httpx.Re
     raise RuntimeError(f"{method} {url}: server unreachable")
 
 
+@dataclass(frozen=True)
+class Behaviour:
+    """How a simulated participant paces itself.
+
+    `watch`: before answering, watch the query's clip through once (sleep for the
+    longest clip's duration: preference clips play side by side, looped), then take
+    `decide_s` more, as a person would; otherwise answer at once (tests).
+    """
+
+    watch: bool = False
+    decide_s: float = 0.0
+
+    def think_s(self, query: dict[str, Any]) -> float:
+        if not self.watch:
+            return self.decide_s
+        return max((c["duration_s"] for c in query["clips"]), default=0.0) + self.decide_s
+
+
 def run_session(
     url: str,
     study_id: str,
@@ -56,7 +75,11 @@ def run_session(
     seed: int = 0,
     poll_s: float = 0.02,
     timeout_s: float = 600.0,
+    behaviour: Behaviour | None = None,
 ) -> SessionRun:
+    """One participant: the wait recorded per answer runs from sending the answer to
+    the next query being ready (so render-ahead during the think time counts)."""
+    behaviour = behaviour or Behaviour()
     rng = np.random.default_rng(seed)
     research = {"Authorization": f"Bearer {token}"}
     with httpx.Client(base_url=url, timeout=30.0) as client:
@@ -67,7 +90,8 @@ def run_session(
         me = {"Authorization": f"Bearer {joined['token']}"}
         fb_teacher = pref_teacher = None
         deadline = time.monotonic() + timeout_s
-        acked_at: float | None = None
+        sent_at: float | None = None
+        shown_at = time.perf_counter()
         while time.monotonic() < deadline:
             r = _request(client, "GET", "/api/v1/session/next", headers=me)
             r.raise_for_status()
@@ -79,9 +103,10 @@ def run_session(
                 time.sleep(poll_s)
                 continue
             q = nxt["query"]
-            if acked_at is not None:
+            shown_at = time.perf_counter()
+            if sent_at is not None:
                 waits = run.feedback_waits if q["kind"] == "feedback" else run.preference_waits
-                waits.append(time.perf_counter() - acked_at)
+                waits.append(shown_at - sent_at)
             truth = _request(
                 client,
                 "GET",
@@ -107,11 +132,14 @@ def run_session(
                     }
                 else:
                     body["preference"] = {"kind": ans.kind}
+            think = behaviour.think_s(q) - (time.perf_counter() - shown_at)
+            if think > 0:
+                time.sleep(think)
+            sent_at = time.perf_counter()
             r = _request(client, "POST", "/api/v1/session/answers", headers=me, json=body)
             if r.status_code not in (200, 201):
                 run.error = f"answer refused: {r.status_code} {r.text}"
                 break
-            acked_at = time.perf_counter()
             run.answers += 1
         while True:  # the last answer's update may still be in flight
             s = _request(client, "GET", f"/api/v1/sessions/{run.session_id}", headers=research)
@@ -121,6 +149,7 @@ def run_session(
                 break
             time.sleep(poll_s)
         run.true_phi = info["true_phi"]
+        run.controller = info["controller"]
         run.coverage_by_episode = info["metrics"]["coverage_by_episode"]
         run.si_estimate = [p["estimate"] for p in info["metrics"]["si"]]
         run.si_error = [p["error"] for p in info["metrics"]["si"]]
@@ -135,11 +164,12 @@ def simulate(
     sessions: int = 1,
     concurrency: int = 1,
     seed: int = 0,
+    behaviour: Behaviour | None = None,
 ) -> list[SessionRun]:
     """Run `sessions` simulated participants, `concurrency` at a time."""
     with ThreadPoolExecutor(max_workers=max(1, concurrency)) as pool:
         futures = [
-            pool.submit(run_session, url, study_id, teacher, token, seed + i)
+            pool.submit(run_session, url, study_id, teacher, token, seed + i, behaviour=behaviour)
             for i in range(sessions)
         ]
         return [f.result() for f in futures]

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from core.sim.scene import CUBE_FRICTION, CUBE_SIZE
+from core.sim.scene import CUBE_SIZE
 from core.sim.tools import PUSHER_RADIUS
 
 FloatArray = NDArray[np.float64]
@@ -33,12 +33,20 @@ class ExpertConfig:
     """Push: tool-tip height above the desk while pushing (m), below the cube's centre."""
     clearance: float = 0.08
     """Push: tool-tip height above the desk while repositioning (m)."""
-    push_stiffness: float = 100.0
-    """Push: the admittance stiffness in xy (N/m), for the expert's lag compensation."""
-    push_speed: float = 0.15
-    """Push: speed limit of x_0 while pushing the cube (m/s); slow keeps it quasi-static."""
-    push_friction: float = CUBE_FRICTION
-    """Push: friction coefficient the lag compensation assumes (cube on desk)."""
+    push_stiffness: float = 40.0
+    """Push: the admittance stiffness in xy (N/m), for the expert's lag compensation.
+    Soft, so that the lag μ·m·g/K (~10 cm per kg) makes a wrong believed mass visible."""
+    push_friction: float = 0.3
+    push_friction_per_kg: float = 0.2
+    """Push: the lag compensation assumes an effective friction coefficient
+    push_friction + push_friction_per_kg · m, calibrated so that P with the true mass
+    stops the cube on the target (median along-push error within ~3 mm for 0.1-1 kg).
+    The nominal μ is CUBE_FRICTION, but the cube comes to rest with the pusher still
+    pressing below the sliding friction, and heavier cubes stop earlier."""
+    push_end_zone: float = 0.03
+    """Push: once the target is this close ahead of the cube, the stroke follows the
+    tool → cube line (which does not flip if the cube passes the target) and x_0 stops
+    at the stroke's end point: the pusher stays, the cube stays where it stopped."""
 
 
 def _toward(x0: FloatArray, target: FloatArray, cfg: ExpertConfig) -> FloatArray:
@@ -100,10 +108,11 @@ def push_expert_velocity(
         lateral < 0.012 or (touching and lateral < CUBE_SIZE / 2 - 0.005)
     )
     lowered = tool_pos[2] < low + 0.015
-    lag = cfg.push_friction * cube_mass * GRAVITY / cfg.push_stiffness
+    mu = cfg.push_friction + cfg.push_friction_per_kg * cube_mass
+    lag = mu * cube_mass * GRAVITY / cfg.push_stiffness
+    # Where x_0 ends a stroke, along the push line past the target: the tool lags it by
+    # the true μ·m·g/K, so the cube stops at target + (believed - true lag).
     stroke_end = lag - contact_offset
-    """Where x_0 ends a stroke, along the push line past the target: the tool then lags
-    it by the true μ·m·g/K, so the cube stops at target + (believed - true lag)."""
     rel_tc = cube_pos[:2] - tool_pos[:2]
     r = float(np.linalg.norm(rel_tc))
     if lowered and r > 1e-6 and abs(r - contact_offset) < 0.012:
@@ -112,21 +121,21 @@ def push_expert_velocity(
         up = rel_tc / r
         ahead = float((target_xy - cube_pos[:2]) @ up)
         off_line = abs(float((target_xy - tool_pos[:2]) @ np.array([-up[1], up[0]])))
-        if ahead < 0.06 and off_line < 0.02:
+        if ahead < cfg.push_end_zone and off_line < 0.02:
             s = float((x0[:2] - target_xy) @ up)
             if s >= stroke_end - 0.002:
                 return np.zeros(3)  # stroke done: the pusher stops
             final = target_xy + up * stroke_end
             v = _toward(x0, np.array([final[0], final[1], low]), cfg)
             speed = float(np.linalg.norm(v))
-            return v if speed <= cfg.push_speed else v * (cfg.push_speed / speed)
+            return v if speed <= cfg.max_speed else v * (cfg.max_speed / speed)
     if aligned and lowered:
         final = target_xy + u * stroke_end
         v = _toward(x0, np.array([final[0], final[1], low]), cfg)
         # Steer back onto the cube-target line through the cube's centre.
         v[:2] -= normal * float(np.clip(cfg.approach_gain * signed_lateral, -0.05, 0.05))
         speed = float(np.linalg.norm(v))
-        return v if speed <= cfg.push_speed else v * (cfg.push_speed / speed)
+        return v if speed <= cfg.max_speed else v * (cfg.max_speed / speed)
     near_behind = float(np.linalg.norm(tool_pos[:2] - behind)) < 0.01
     if near_behind or (aligned and tool_pos[2] < high + 0.01):
         return _toward(x0, np.array([behind[0], behind[1], low]), cfg)

@@ -25,6 +25,7 @@ from core.policy.network import NumpyMLP, PolicyNet
 from core.policy.tasks import (
     Task,
     TaskEnv,
+    at_stroke_end,
     check_task,
     make_env,
     phi_option,
@@ -58,6 +59,9 @@ class ImitationConfig:
     """Adam learning rate."""
     hidden: tuple[int, ...] = (256, 256)
     """Hidden widths of the policy MLP."""
+    end_weight: float = 1.0
+    """Loss weight of samples at the end of a stroke (Push: touching the cube in the end
+    zone), where stopping x_0 at the right point decides where the cube ends."""
     seed: int = 0
     """Seeds env resets, φ sampling and minibatch order."""
 
@@ -72,6 +76,8 @@ class ImitationConfig:
                 f"expert_mix and mismatch_prob must be in [0, 1], got "
                 f"{self.expert_mix}, {self.mismatch_prob}"
             )
+        if not self.end_weight > 0:
+            raise ValueError(f"end_weight must be > 0, got {self.end_weight}")
         if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0:
             raise ValueError(
                 f"need epochs, batch_size >= 1 and lr > 0, got {self.epochs}, "
@@ -85,12 +91,14 @@ class ReplayBuffer:
 
     features: list[FloatArray] = field(default_factory=list)
     actions: list[FloatArray] = field(default_factory=list)
+    weights: list[float] = field(default_factory=list)
 
-    def add(self, x: FloatArray, a: FloatArray) -> None:
+    def add(self, x: FloatArray, a: FloatArray, weight: float = 1.0) -> None:
         if a.shape != (3,):
             raise ValueError(f"actions must have shape (3,), got {a.shape}")
         self.features.append(x)
         self.actions.append(a)
+        self.weights.append(float(weight))
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -99,6 +107,9 @@ class ReplayBuffer:
         x = torch.as_tensor(np.stack(self.features), dtype=torch.float32)
         y = torch.as_tensor(np.stack(self.actions), dtype=torch.float32)
         return x, y
+
+    def weight_tensor(self) -> torch.Tensor:
+        return torch.as_tensor(self.weights, dtype=torch.float32)
 
 
 def sample_episode(
@@ -121,6 +132,7 @@ def collect_episode(
     learner: Actor | None,
     expert_prob: float,
     rng: np.random.Generator,
+    end_weight: float = 1.0,
 ) -> bool:
     """Roll out one episode, labelling every state with P's action believing `cond_phi`.
 
@@ -132,7 +144,7 @@ def collect_episode(
     for _ in range(env.max_steps):
         x = policy_features(task, obs, cond_phi)
         label = env.expert_action(cond_phi).astype(np.float64)
-        buffer.add(x, label)
+        buffer.add(x, label, end_weight if at_stroke_end(task, x) else 1.0)
         if learner is None or rng.random() < expert_prob:
             action = label
         else:
@@ -152,6 +164,8 @@ def fit_policy(
 ) -> float:
     """MSE regression of P's actions on the whole buffer; returns the last epoch's loss."""
     x, y = buffer.tensors()
+    w = buffer.weight_tensor()
+    w = w / w.mean()
     net.fit_normaliser(x)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     net.train()
@@ -161,7 +175,8 @@ def fit_policy(
         total = 0.0
         for start in range(0, x.shape[0], cfg.batch_size):
             idx = order[start : start + cfg.batch_size]
-            loss = torch.nn.functional.mse_loss(net(x[idx]), y[idx])
+            err = ((net(x[idx]) - y[idx]) ** 2).mean(dim=1)
+            loss = (w[idx] * err).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -191,7 +206,7 @@ def train_policy(task: str, cfg: ImitationConfig, progress: bool = False) -> Imi
     successes = []
     for _ in tqdm(range(cfg.expert_episodes), desc=f"{t}: expert rollouts", disable=not progress):
         seed, phi, cond = sample_episode(t, rng, cfg.mismatch_prob)
-        ok = collect_episode(env, t, seed, phi, cond, buffer, None, 1.0, rng)
+        ok = collect_episode(env, t, seed, phi, cond, buffer, None, 1.0, rng, cfg.end_weight)
         if cond == phi:
             successes.append(ok)
     probe = policy_features(t, env.reset(seed=0)[0], 0.5)
@@ -204,7 +219,7 @@ def train_policy(task: str, cfg: ImitationConfig, progress: bool = False) -> Imi
             range(cfg.dagger_episodes), desc=f"{t}: DAgger round {k + 1}", disable=not progress
         ):
             seed, phi, cond = sample_episode(t, rng, cfg.mismatch_prob)
-            collect_episode(env, t, seed, phi, cond, buffer, learner, mix, rng)
+            collect_episode(env, t, seed, phi, cond, buffer, learner, mix, rng, cfg.end_weight)
         losses.append(fit_policy(net, buffer, cfg, gen, cfg.epochs))
     env.close()
     rate = float(np.mean(successes)) if successes else float("nan")

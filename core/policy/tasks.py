@@ -12,7 +12,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from core.control.expert import GRAVITY, ExpertConfig
 from core.sim.envs import PushEnv, WipeEnv
+from core.sim.scene import CUBE_SIZE
+from core.sim.tools import PUSHER_RADIUS
 from core.sysid.candidates import CandidateSet, cube_masses, desk_heights
 
 Task = Literal["wipe", "push"]
@@ -21,6 +24,10 @@ FloatArray = NDArray[np.float64]
 TaskEnv = WipeEnv | PushEnv
 OBS_DIM: dict[Task, int] = {"wipe": 27, "push": 30}
 """Observation sizes of WipeEnv and PushEnv."""
+_PUSH = ExpertConfig()
+_CONTACT_OFFSET = CUBE_SIZE / 2 + PUSHER_RADIUS
+_END_ZONE_INDEX = -2
+"""Where `policy_features` puts Push's "touching the cube in the end zone" flag."""
 
 
 def check_task(task: str) -> Task:
@@ -68,6 +75,11 @@ def policy_features(task: str, obs: FloatArray, phi: float) -> FloatArray:
     return np.concatenate((o, [phi], _relative(task, o, phi)))
 
 
+def at_stroke_end(task: str, features: FloatArray) -> bool:
+    """Push: the state is at the end of a stroke (touching the cube in the end zone)."""
+    return check_task(task) == "push" and bool(features[_END_ZONE_INDEX] > 0.5)
+
+
 def _relative(task: str, o: FloatArray, phi: float) -> FloatArray:
     if task == "wipe":
         s = WipeEnv.OBS
@@ -81,6 +93,23 @@ def _relative(task: str, o: FloatArray, phi: float) -> FloatArray:
     rel = tool[:2] - cube[:2]
     along = float(rel @ u)
     lateral = float(rel[0] * u[1] - rel[1] * u[0])
+    # The stroke's end: P leads x_0 by the believed lag μ(m)·m·g/K and stops it at
+    # target + (lag - contact offset) along the push line, then holds. Where x_0 is
+    # relative to that point decides "keep pushing" vs "stop": give it explicitly.
+    mu = _PUSH.push_friction + _PUSH.push_friction_per_kg * phi
+    lag = mu * phi * GRAVITY / _PUSH.push_stiffness
+    stroke_end = lag - _CONTACT_OFFSET
+    rel_tc = cube[:2] - tool[:2]
+    r = float(np.linalg.norm(rel_tc))
+    up = rel_tc / r if r > 1e-6 else np.zeros(2)
+    ahead = float((target - cube[:2]) @ up)
+    off_line = float((target - tool[:2]) @ np.array([-up[1], up[0]]))
+    past_up = float((x0[:2] - target) @ up) - stroke_end
+    past_u = float((x0[:2] - target) @ u) - stroke_end
+    end_up = target + up * stroke_end - x0[:2]
+    end_u = target + u * stroke_end - x0[:2]
+    touching = abs(r - _CONTACT_OFFSET) < 0.012
+    in_end_zone = touching and ahead < _PUSH.push_end_zone and abs(off_line) < 0.02
     return np.concatenate(
         (
             to_target,
@@ -91,5 +120,10 @@ def _relative(task: str, o: FloatArray, phi: float) -> FloatArray:
             target - x0[:2],
             tool - x0,
             [tool[2] - cube[2]],
+            up,
+            [r - _CONTACT_OFFSET, ahead, off_line, lag, past_up, past_u],
+            end_up,
+            end_u,
+            [float(in_end_zone), float(in_end_zone and past_up >= -0.002)],
         )
     )

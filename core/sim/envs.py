@@ -41,6 +41,12 @@ PUSH_SUCCESS_DISTANCE = 0.02
 """Push succeeds with the cube centre within this xy distance of the target (m)."""
 PUSH_MIN_SEPARATION = 0.10
 """Random push targets lie at least this far from the cube's start (m)."""
+PUSH_NOSLIP_ITERATIONS = 20
+"""MuJoCo noslip solver iterations in the push scene (see `PushEnv`)."""
+PUSH_DAMPING_RATIO = 2.0
+"""xy admittance damping of the push stack relative to critical for M = 2 kg: the soft
+K lets the pusher ring against a heavy cube's stick-slip, overdamping calms it."""
+"""MuJoCo noslip solver iterations in the push scene (see `PushEnv`)."""
 
 
 def wipe_stack_config() -> StackConfig:
@@ -57,10 +63,10 @@ def wipe_stack_config() -> StackConfig:
 def push_stack_config(expert: ExpertConfig) -> StackConfig:
     """Compliant in xy: the pusher lags the cube's friction by μ·m·g / K_d.
 
-    Damping is critical for the 2 kg desired inertia, D = 2·sqrt(K·M).
+    Damping D = 2ζ·sqrt(K·M) for the 2 kg desired inertia, ζ = PUSH_DAMPING_RATIO.
     """
     k = expert.push_stiffness
-    d = 2.0 * float(np.sqrt(k * 2.0))
+    d = 2.0 * PUSH_DAMPING_RATIO * float(np.sqrt(k * 2.0))
     return StackConfig(
         admittance=AdmittanceGains(
             mass=np.array([2.0, 2.0, 2.0]),
@@ -264,6 +270,10 @@ class PushEnv(_StackEnv):
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("max_steps", 200)
         super().__init__(**kwargs)
+        # MuJoCo's soft contacts let the cube creep under a steady push below μ·m·g
+        # (~2 mm/s), undoing the mass-dependent stopping point; noslip iterations make
+        # static friction hold (creep < 0.2 mm/s).
+        self.scene.model.opt.noslip_iterations = PUSH_NOSLIP_ITERATIONS
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(30,), dtype=np.float64)
         self.target = np.array([0.5, 0.1])
 

@@ -51,9 +51,10 @@ class FinetuneConfig:
     """'uniform': φ_i drawn uniformly from Φ (Alg 2); 'belief': from the current SI belief."""
     wipe_clip_ticks: int = 40
     """Length of a wipe clip in policy ticks (2 s at 20 Hz)."""
-    push_clip_ticks: int = 90
-    """Length of a push clip (4.5 s), not stopped at success. Longer clips show less:
-    the soft contacts let the cube creep after the push until a wrong lead is undone."""
+    push_clip_ticks: int = 200
+    """Longest push clip (10 s, a whole episode). A push clip ends earlier once the
+    robot has pushed the cube and both have come to rest (`run_clip`), not at success:
+    it shows where the cube stops."""
 
     def __post_init__(self) -> None:
         if self.num_shown < 2:
@@ -143,6 +144,16 @@ def apply_preferred_candidate(
     )
 
 
+PUSH_MOVED = 0.005
+"""A push clip can end once the cube has moved this far from its start (m)..."""
+PUSH_REST_TICKS = 10
+"""... and the tool and cube have then stood still for this many ticks (0.5 s)..."""
+PUSH_REST_TOOL_STEP = 2.5e-4
+"""... the tool moving less than this per tick (m, 5 mm/s)..."""
+PUSH_REST_CUBE_STEP = 1e-4
+"""... and the cube less than this per tick (m, 2 mm/s)."""
+
+
 def run_clip(
     env: TaskEnv,
     controller: LowLevelController,
@@ -158,6 +169,8 @@ def run_clip(
     in_band = dev = 0.0
     count = 0
     frames: list[float] = []
+    still = 0
+    cube_start = tool_prev = cube_prev = None
     if task == "wipe":
         gains = env.stack.config.admittance.stiffness
         nominal = float(gains[2]) * env.expert.press_depth
@@ -170,6 +183,20 @@ def run_clip(
             frames.append(info["in_band_fraction"])
         else:
             frames.append(-info["cube_distance"])
+            # What a viewer sees: the cube was pushed, then robot and cube stand still.
+            tool, cube = env.scene.tool_pos.copy(), env.scene.cube_pos.copy()
+            if cube_start is None:
+                cube_start = cube
+            if tool_prev is not None and cube_prev is not None:
+                resting = (
+                    float(np.linalg.norm(tool - tool_prev)) < PUSH_REST_TOOL_STEP
+                    and float(np.linalg.norm(cube - cube_prev)) < PUSH_REST_CUBE_STEP
+                )
+                moved = float(np.linalg.norm(cube[:2] - cube_start[:2])) > PUSH_MOVED
+                still = still + 1 if resting and moved else 0
+            tool_prev, cube_prev = tool, cube
+            if still >= PUSH_REST_TICKS:
+                break
         if truncated:  # not `terminated`: a clip has a fixed length, so it shows where
             break  # things come to rest (a push that is about to overshoot keeps going)
     if task == "wipe":

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import re
-
 from fastapi import APIRouter, HTTPException, Request, status
 from fastapi.responses import FileResponse, Response
 
 from server.deps import SettingsDep
 from server.schemas import ErrorPublic
+from server.security import clip_path
 
 router = APIRouter(tags=["clips"])
-_SHA = re.compile(r"^[0-9a-f]{64}$")
 
 
 @router.get(
@@ -26,10 +24,8 @@ _SHA = re.compile(r"^[0-9a-f]{64}$")
 )
 def get_clip(name: str, request: Request, settings: SettingsDep) -> Response:
     sha, _, ext = name.partition(".")
-    if ext != "mp4" or not _SHA.match(sha):
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no clip named {name!r}")
-    path = settings.clip_root / f"{sha}.mp4"  # sha is 64 hex chars: cannot leave the dir
-    if not path.is_file():
+    path = clip_path(settings.clip_root, sha) if ext == "mp4" else None
+    if path is None or not path.is_file():
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no clip named {name!r}")
     etag = f'"{sha}"'
     headers = {"ETag": etag, "Cache-Control": "public, max-age=31536000, immutable"}

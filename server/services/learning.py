@@ -87,8 +87,7 @@ def _plan(
     cfg = study_config(session.study)
     if index >= stream_budget(cfg.mode, "feedback", cfg.budget):
         return None
-    policy = SoftmaxPolicy.from_dict(mv.params["policy"])
-    move = policy.sample(state, np.random.default_rng([session.seed, 11, index]))
+    move = planned_move(session, SoftmaxPolicy.from_dict(mv.params["policy"]), index, state)
     seq = seq_of(cfg.mode, "feedback", index)
     siblings = db.scalars(
         select(Query).where(Query.session_id == session.id, Query.seq == seq)
@@ -138,6 +137,58 @@ def _plan(
     return chosen
 
 
+def planned_move(session: StudySession, policy: SoftmaxPolicy, index: int, state: int) -> int:
+    """The move feedback query `index` makes at `state` under `policy` (seeded per step,
+    so the render worker can tell in advance which branch will be asked for)."""
+    return policy.sample(state, np.random.default_rng([session.seed, 11, index]))
+
+
+def _coach_step(
+    session: StudySession, parent: ModelVersion, q: Query, feedback: int
+) -> tuple[SoftmaxPolicy, np.ndarray]:
+    """Eq 1 for `feedback` on feedback query `q`, from version `parent`: (policy, trace)."""
+    cc = _coach_cfg(session)
+    policy = SoftmaxPolicy.from_dict(parent.params["policy"])
+    row = q.payload["row"]
+    trace_list = parent.params.get("trace")
+    trace = np.asarray(trace_list) if trace_list is not None else np.zeros_like(policy.theta)
+    if q.payload["step_index"] == 0:
+        trace = np.zeros_like(policy.theta)  # credit never crosses an episode boundary
+    theta, trace = coach_update(
+        policy.theta, trace, int(row["state"]), int(row["action"]), feedback, cc
+    )
+    policy.theta = theta
+    return policy, trace
+
+
+def likely_moves(
+    db: Session, session: StudySession, prev: Query | None, index: int, state: int
+) -> list[int]:
+    """The four moves of feedback query `index` (at `state`), the ones `_plan` can pick
+    first: exactly the planned move when the answer to `prev` is applied or stored,
+    else the move under each possible feedback on `prev` (0, +1, -1), then the rest by
+    probability. The render worker renders branches in this order."""
+    mv = latest_version(db, session.id, "coach")
+    if mv is None:
+        return [0, 1, 2, 3]
+    policy = SoftmaxPolicy.from_dict(mv.params["policy"])
+    first: list[int] = []
+    answer = (
+        db.scalar(select(Answer).where(Answer.query_id == prev.id)) if prev is not None else None
+    )
+    if prev is None or (answer is not None and mv.answer_id == answer.id):
+        first.append(planned_move(session, policy, index, state))
+    elif answer is not None and answer.feedback is not None:
+        known = _coach_step(session, mv, prev, answer.feedback)[0]
+        first.append(planned_move(session, known, index, state))
+    else:
+        for f in (0, 1, -1):
+            pol = policy if f == 0 else _coach_step(session, mv, prev, f)[0]
+            first.append(planned_move(session, pol, index, state))
+    order = [int(m) for m in np.argsort(-policy.probs(state), kind="stable")]
+    return list(dict.fromkeys([*first, *order]))
+
+
 def next_state_after(session: StudySession, q: Query) -> int:
     """π_abstract's state for the step after feedback query `q`."""
     row = q.payload["row"]
@@ -170,16 +221,8 @@ def coach_job(db: Session, job: Job, settings: Settings) -> None:
     parent = latest_version(db, session.id, "coach")
     assert parent is not None
     cc = _coach_cfg(session)
-    policy = SoftmaxPolicy.from_dict(parent.params["policy"])
+    policy, trace = _coach_step(session, parent, q, answer.feedback)
     row = q.payload["row"]
-    trace_list = parent.params.get("trace")
-    trace = np.asarray(trace_list) if trace_list is not None else np.zeros_like(policy.theta)
-    if q.payload["step_index"] == 0:
-        trace = np.zeros_like(policy.theta)  # credit never crosses an episode boundary
-    theta, trace = coach_update(
-        policy.theta, trace, int(row["state"]), int(row["action"]), answer.feedback, cc
-    )
-    policy.theta = theta
     params: dict[str, Any] = {"policy": policy.to_dict()}
     if cc.trace_decay > 0:
         params["trace"] = trace.tolist()
@@ -274,12 +317,20 @@ def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -
     )
     db.add(q)
     db.flush()
-    jobs.enqueue(db, "render", session.id, f"pref:{q.id}", {"op": "preference", "query_id": q.id})
+    for pos in range(cfg.n_way):  # one job per clip: render workers share a query
+        jobs.enqueue(
+            db,
+            "render",
+            session.id,
+            f"pref:{q.id}:{pos}",
+            {"op": "preference", "query_id": q.id, "position": pos},
+        )
     return q
 
 
 def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> None:
-    """`probe_rollout(task, true_phi, belief, seed, ticks)` -> slices (run by the worker)."""
+    """`probe_rollout(task, true_phi, belief, seed, ticks)` -> slices (run by the worker);
+    ticks None: the env's whole episode."""
     session = db.get(StudySession, job.session_id)
     assert session is not None and session.true_phi is not None
     cfg = study_config(session.study)
@@ -289,10 +340,12 @@ def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> 
     if op == "init":
         if latest_version(db, session.id, "si") is not None:
             return
+        # The session's own slices: one whole episode in the true env, the controller
+        # believing the prior (the middle of Φ), as Fig 5's sessions (core.sysid.slices.
+        # rollout_slices). A clip-length probe sees mostly the approach, not the contact
+        # that tells desk heights apart, and its estimate drifts.
         middle = float(cands.values[len(cands) // 2])
-        probe = probe_rollout(
-            task, session.true_phi, middle, session.seed, cfg.clip_ticks or default_clip_ticks(task)
-        )
+        probe = probe_rollout(task, session.true_phi, middle, session.seed, None)
         session.probe_slices = npy_bytes(probe)
         model, label = initial_si_model(task, len(cands), probe, session.seed, settings)
         est, belief = _estimate(model, session)

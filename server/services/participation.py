@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from server.models import Answer, Participant, Query, Study, StudySession, utcnow
@@ -45,7 +45,11 @@ class AnswerRejected(Exception):
 
 def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
     cfg = study_config(study)
-    seed = secrets.randbits(31)
+    if cfg.seed is None:
+        seed = secrets.randbits(31)
+    else:
+        n = db.scalar(select(func.count()).where(StudySession.study_id == study.id)) or 0
+        seed = int(np.random.default_rng([cfg.seed, n]).integers(2**31 - 1))
     values = candidate_values(cfg)
     if cfg.true_phi.kind == "fixed":
         true_phi: float | None = cfg.true_phi.value

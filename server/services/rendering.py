@@ -6,6 +6,7 @@ committed on its own, so the COACH worker can promote a branch the moment it exi
 
 from __future__ import annotations
 
+import base64
 import time
 from pathlib import Path
 from typing import Any
@@ -14,11 +15,10 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
-from core.planner.policy import SoftmaxPolicy
 from server.db import transaction
 from server.models import Clip, Job, Query, StudySession, utcnow
 from server.services import jobs
-from server.services.learning import latest_version
+from server.services.learning import likely_moves
 from server.services.sim import FeedbackGrid, FeedbackSimulator, PreferenceClip, PreferenceSimulator
 from server.services.streams import seq_of, stream_budget
 from server.services.studies import candidate_values, study_config
@@ -71,6 +71,7 @@ def render_feedback(
         grid = feedback_grid(session)
         base = {"index": index, "rows": cfg.grid_rows, "cols": cfg.grid_cols}
         from_state: bytes | None = None
+        prev_id: str | None = None
         if index == 0:
             episode, step_index = 0, 0
         else:
@@ -83,6 +84,7 @@ def render_feedback(
             )
             if prev is None:
                 return  # the previous step is not decided yet; its promotion re-enqueues us
+            prev_id = prev.id
             if prev.payload["row"]["done"]:
                 episode, step_index = int(prev.payload["episode"]) + 1, 0
             else:
@@ -91,14 +93,16 @@ def render_feedback(
                     int(prev.payload["step_index"]) + 1,
                 )
                 from_state = prev.sim_state
-        mv = latest_version(db, session.id, "coach")
-        theta_policy = SoftmaxPolicy.from_dict(mv.params["policy"]) if mv else None
         seed = session.seed
         session_id = session.id
     state = from_state if from_state is not None else sim.initial_state(grid, seed + episode)
     s = sim.grid_state(grid, state)["state"]
-    probs = theta_policy.probs(s) if theta_policy is not None else np.full(4, 0.25)
-    order = [int(m) for m in np.argsort(-probs, kind="stable")]
+    with transaction(factory) as db:
+        session = db.get(StudySession, session_id)
+        assert session is not None
+        prev_q = db.get(Query, prev_id) if prev_id is not None else None
+        # The move the answer will select is (nearly always) known now: render it first.
+        order = likely_moves(db, session, prev_q, index, s)
     done_moves: set[int] = set()
     while len(done_moves) < 4:
         with transaction(factory) as db:
@@ -194,6 +198,9 @@ def render_feedback(
 def render_preference(
     factory: sessionmaker[Session], job: Job, sim: PreferenceSimulator, controller_label: str
 ) -> None:
+    """Render a preference query's clips: all of them, or only `payload["position"]` (one
+    job per clip, so idle render workers render a query's clips in parallel). The query
+    turns ready in the transaction that stores its last clip."""
     with transaction(factory) as db:
         q = db.get(Query, job.payload["query_id"])
         assert q is not None
@@ -208,38 +215,52 @@ def render_preference(
         shown: list[int] = list(q.truth["shown"])
         seed, ticks = int(q.payload["clip_seed"]), int(q.payload["clip_ticks"])
         true_phi, task, qid = session.true_phi, cfg.task, q.id
-    t0 = time.perf_counter()
-    clips: list[PreferenceClip] = []
-    for i in shown:
-        out = sim.rollout(task, true_phi, values[i], seed, ticks, render=True)
+        done = {int(k) for k in q.truth.get("parts", {})}
+    only = job.payload.get("position")
+    todo = [p for p in range(len(shown)) if (only is None or p == only) and p not in done]
+    for pos in todo:
+        t0 = time.perf_counter()
+        out = sim.rollout(task, true_phi, values[shown[pos]], seed, ticks, render=True)
         assert isinstance(out, PreferenceClip)
-        clips.append(out)
-    render_s = time.perf_counter() - t0
-    from server.services.sim import npy_bytes
+        _store_preference_clip(factory, qid, pos, shown, values, out, time.perf_counter() - t0)
+
+
+def _store_preference_clip(
+    factory: sessionmaker[Session],
+    qid: str,
+    pos: int,
+    shown: list[int],
+    values: list[float],
+    c: PreferenceClip,
+    render_s: float,
+) -> None:
+    from server.services.sim import npy_bytes, npy_load
 
     with transaction(factory) as db:
-        q = db.get(Query, qid)
+        q = db.get(Query, qid, with_for_update=True)
         assert q is not None
-        if q.status != "rendering":
+        parts: dict[str, Any] = dict(q.truth.get("parts", {}))
+        if q.status != "rendering" or str(pos) in parts:
             return
-        outcomes: list[dict[str, Any]] = []
-        for pos, (i, c) in enumerate(zip(shown, clips, strict=True)):
-            db.add(
-                _clip_row(
-                    q.id,
-                    pos,
-                    c.clip_path,
-                    c.clip_key,
-                    c.frames,
-                    c.fps,
-                    c.width,
-                    c.height,
-                    candidate_index=i,
-                )
-            )
-            outcomes.append({"candidate_index": i, "candidate": values[i], "outcome": c.outcome})
-        q.truth = {**q.truth, "clips": outcomes}
-        q.slices = npy_bytes(np.concatenate([c.slices for c in clips]))
-        q.render_s = render_s
+        i = shown[pos]
+        db.add(_clip_row(q.id, pos, c.clip_path, c.clip_key, c.frames, c.fps, c.width, c.height, i))
+        parts[str(pos)] = {
+            "candidate_index": i,
+            "candidate": values[i],
+            "outcome": c.outcome,
+            "slices": base64.b64encode(npy_bytes(c.slices)).decode(),
+        }
+        q.render_s = (q.render_s or 0.0) + render_s
+        if len(parts) < len(shown):
+            q.truth = {**q.truth, "parts": parts}
+            return
+        ordered = [parts[str(p)] for p in range(len(shown))]
+        q.truth = {
+            **{k: v for k, v in q.truth.items() if k != "parts"},
+            "clips": [{k: v for k, v in d.items() if k != "slices"} for d in ordered],
+        }
+        q.slices = npy_bytes(
+            np.concatenate([npy_load(base64.b64decode(d["slices"])) for d in ordered])
+        )
         q.status = "ready"
         q.ready_at = utcnow()

@@ -292,6 +292,16 @@ class PreferenceSimulator:
         self.controller_for = controller_for
         self._envs: dict[str, TaskEnv] = {}
 
+    def warm_up(self, tasks: tuple[str, ...] = ("wipe", "push")) -> None:
+        """Build each task's env, controller, GL context and encoder once (a short clip),
+        so a worker's first real query does not pay ~1-2 s of cold start."""
+        from core.policy.tasks import candidates_for
+
+        for task in tasks:
+            values = candidates_for(task).values
+            phi = float(values[len(values) // 2])
+            self.rollout(task, phi, phi, 0, 5, render=self.renderer is not None)
+
     def env_for(self, task: str) -> TaskEnv:
         env = self._envs.get(task)
         if env is None:
@@ -300,9 +310,16 @@ class PreferenceSimulator:
         return env
 
     def rollout(
-        self, task: str, true_phi: float, belief: float, seed: int, ticks: int, render: bool
+        self,
+        task: str,
+        true_phi: float,
+        belief: float,
+        seed: int,
+        ticks: int | None,
+        render: bool,
     ) -> PreferenceClip | FloatArray:
-        """One clip (render=True) or just its slices (the probe, render=False)."""
+        """One clip (render=True) or just its slices (the probe, render=False); `ticks`
+        None runs the env's whole episode (the probe, as in Fig 5's session slices)."""
         env = self.env_for(task)
         controller: LowLevelController = self.controller_for(task)
         obs, info = env.reset(seed=seed, options={phi_option(task): true_phi})
@@ -318,7 +335,7 @@ class PreferenceSimulator:
         try:
             if writer is not None and r is not None:
                 writer.append(r.frame(env.scene, goal_xy=goal, nominal_force=nominal or None))
-            for _ in range(ticks):
+            for _ in range(ticks or env.max_steps):
                 a = controller.action(env, obs, belief)
                 states.append(slice_state(task, obs))
                 actions.append(np.asarray(a, dtype=np.float64))

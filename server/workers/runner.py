@@ -10,10 +10,11 @@ import traceback
 from collections.abc import Callable
 from typing import Any
 
+from sqlalchemy import update
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db import make_engine, make_session_factory, transaction
-from server.models import Job
+from server.models import Job, StudySession, utcnow
 from server.services import jobs
 from server.settings import Settings
 
@@ -75,6 +76,9 @@ class Worker:
         return self._run_update()
 
     def _run_update(self) -> bool:
+        """Claim, apply and finish in ONE transaction: the new model version, the answer's
+        applied_at, the next query and the job's 'done' commit together or not at all. A
+        worker killed mid-update leaves the job queued (its claim rolls back with it)."""
         from server.services.learning import coach_job, sysid_job
 
         job_id = None
@@ -84,6 +88,9 @@ class Worker:
                 if job is None:
                     return False
                 job_id = job.id
+                # Serialise one session's updates (coach and sysid both write its state):
+                # a row lock on PostgreSQL; SQLite's BEGIN IMMEDIATE already serialises.
+                db.get(StudySession, job.session_id, with_for_update=True)
                 if self.kind == "coach":
                     coach_job(db, job, self.settings)
                 else:
@@ -96,7 +103,9 @@ class Worker:
         self.processed += 1
         return True
 
-    def _probe_rollout(self, task: str, phi: float, belief: float, seed: int, ticks: int) -> Any:
+    def _probe_rollout(
+        self, task: str, phi: float, belief: float, seed: int, ticks: int | None
+    ) -> Any:
         return self._probe.rollout(task, phi, belief, seed, ticks, render=False)
 
     def _run_render(self) -> bool:
@@ -107,24 +116,30 @@ class Worker:
             if job is None:
                 return False
             db.expunge(job)
+        # Rendering commits clip by clip outside the claim, so the claim is a lease that
+        # a heartbeat renews; a killed worker's job is re-claimed once the lease runs out
+        # (rendering is idempotent: each step re-checks what is already stored).
+        beat = _Heartbeat(self.factory, job.id, self.worker_id, self.settings.job_lease_s)
+        beat.start()
         try:
             if job.payload["op"] == "feedback":
                 render_feedback(self.factory, job, self._feedback, self.label("wipe"))
             else:
                 task = "push" if self._is_push(job) else "wipe"
                 render_preference(self.factory, job, self._preference, self.label(task))
+            beat.stop()
             with transaction(self.factory) as db:
-                fresh = db.get(Job, job.id)
+                fresh = db.get(Job, job.id, with_for_update=True)
                 assert fresh is not None
-                jobs.finish(fresh)
+                if fresh.claimed_by == self.worker_id and fresh.status == "running":
+                    jobs.finish(fresh)
         except Exception:
+            beat.stop()
             self._fail(job.id, traceback.format_exc())
         self.processed += 1
         return True
 
     def _is_push(self, job: Job) -> bool:
-        from server.models import StudySession
-
         with transaction(self.factory) as db:
             s = db.get(StudySession, job.session_id)
             return s is not None and s.study.task == "push"
@@ -139,6 +154,8 @@ class Worker:
 
     def run(self) -> None:
         self._setup()
+        if self.kind == "render":  # pay the cold start (GL context, envs, encoder) now
+            self._preference.warm_up()
         while not self.stop.is_set():
             try:
                 busy = self.run_once()
@@ -147,6 +164,44 @@ class Worker:
                 busy = False
             if not busy:
                 self.stop.wait(self.settings.worker_poll_s)
+
+
+class _Heartbeat:
+    """Renews a claimed job's lease (claimed_at) every lease/3 s while this worker holds it."""
+
+    def __init__(
+        self, factory: sessionmaker[Session], job_id: int, worker_id: str, lease_s: float
+    ) -> None:
+        self.factory = factory
+        self.job_id = job_id
+        self.worker_id = worker_id
+        self.every = max(lease_s / 3.0, 0.05)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="coachlab-lease", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.every):
+            try:
+                with transaction(self.factory) as db:
+                    db.execute(
+                        update(Job)
+                        .where(
+                            Job.id == self.job_id,
+                            Job.claimed_by == self.worker_id,
+                            Job.status == "running",
+                        )
+                        .values(claimed_at=utcnow())
+                    )
+            except Exception:  # a missed beat only shortens the lease
+                log.exception("lease heartbeat for job %s failed", self.job_id)
 
 
 def start_threads(settings: Settings, kinds: tuple[str, ...] = jobs.JOB_KINDS) -> list[Worker]:

@@ -1,7 +1,15 @@
-"""A fresh SQLite file per test, migrated; the app in a TestClient; workers run inline."""
+"""A fresh database per test, migrated; the app in a TestClient; workers run inline.
+
+Every test that uses the `settings` fixture (and so `factory`, `client`, `workers`)
+runs twice: on a fresh SQLite file and on a fresh database of a real PostgreSQL 15
+server, one server per test session (per xdist worker). The PostgreSQL half is
+skipped only when PostgreSQL is not installed and CI is unset.
+"""
 
 from __future__ import annotations
 
+import os
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -15,15 +23,50 @@ from server.bootstrap import bootstrap, migrate
 from server.db import make_engine, make_session_factory
 from server.settings import Settings
 from server.workers.runner import Worker
+from tests.support.postgres import PostgresServer, find_pg_bin
 
 TOKEN = "test-researcher-token"
+BACKENDS = ("sqlite", "postgres")
+
+
+@pytest.fixture(scope="session")
+def pg_server() -> Iterator[PostgresServer]:
+    """One throwaway PostgreSQL server for the whole test session."""
+    if find_pg_bin() is None:
+        if os.environ.get("CI"):
+            pytest.fail("PostgreSQL is not installed (CI must run the PostgreSQL half)")
+        pytest.skip("PostgreSQL is not installed (CI unset): SQLite only")
+    srv = PostgresServer().start()
+    yield srv
+    srv.stop()
+
+
+def pg_database(srv: PostgresServer) -> Iterator[str]:
+    """A fresh database on `srv` (dropped afterwards, connections and all); yields its URL."""
+    import psycopg
+
+    name = f"t_{uuid.uuid4().hex[:16]}"
+    admin = f"host=127.0.0.1 port={srv.port} user=postgres dbname=postgres"
+    with psycopg.connect(admin, autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    yield srv.url.rsplit("/", 1)[0] + f"/{name}"
+    with psycopg.connect(admin, autocommit=True) as conn:
+        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+@pytest.fixture(params=BACKENDS)
+def database_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'coachlab.db'}"
+        return
+    yield from pg_database(request.getfixturevalue("pg_server"))
 
 
 @pytest.fixture
-def settings(tmp_path: Path) -> Settings:
+def settings(tmp_path: Path, database_url: str) -> Settings:
     return Settings(
         environment="test",
-        database_url=f"sqlite:///{tmp_path / 'coachlab.db'}",
+        database_url=database_url,
         data_dir=tmp_path / "data",
         models_dir=tmp_path / "models",
         researcher_token=TOKEN,
@@ -31,11 +74,13 @@ def settings(tmp_path: Path) -> Settings:
 
 
 @pytest.fixture
-def factory(settings: Settings) -> sessionmaker[Session]:
+def factory(settings: Settings) -> Iterator[sessionmaker[Session]]:
     migrate(settings)
-    f = make_session_factory(make_engine(settings))
+    engine = make_engine(settings)
+    f = make_session_factory(engine)
     bootstrap(settings, f, demo=False)
-    return f
+    yield f
+    engine.dispose()
 
 
 @pytest.fixture

@@ -9,7 +9,7 @@ from server.models import Base
 from server.settings import Settings
 
 
-def test_migrations_build_the_models_on_a_fresh_sqlite_file(settings: Settings) -> None:
+def test_migrations_build_the_models_on_a_fresh_database(settings: Settings) -> None:
     migrate(settings)
     migrate(settings)  # idempotent at head
     engine = create_engine(settings.database_url)
@@ -29,4 +29,6 @@ def test_migrations_build_the_models_on_a_fresh_sqlite_file(settings: Settings) 
         } <= tables
         diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
         assert diff == []
-        assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+        if settings.is_sqlite:
+            assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+    engine.dispose()

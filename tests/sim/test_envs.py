@@ -73,6 +73,20 @@ def test_push_expert_moves_the_cube_to_the_target() -> None:
     assert successes >= 3
 
 
+def test_push_wrong_believed_mass_leaves_the_cube_off_target() -> None:
+    """The lag μ·m·g/K makes the believed mass visible where the cube stops."""
+    env = PushEnv()
+    final: dict[float, list[float]] = {0.1: [], 0.5: [], 1.0: []}
+    for seed in (1000, 1003, 1005):
+        for belief, dists in final.items():
+            env.reset(seed=seed, options={"cube_mass": 0.5})
+            for _ in range(env.max_steps):
+                _, _, _, _, info = env.step(env.expert_action(belief))
+            dists.append(info["cube_distance"])
+    assert max(final[0.5]) < 0.02
+    assert min(final[0.1]) > 0.025 and min(final[1.0]) > 0.03
+
+
 def test_bad_reset_options_raise() -> None:
     with pytest.raises(ValueError, match="desk_height"):
         WipeEnv().reset(options={"desk_height": 1.5})

@@ -1,0 +1,54 @@
+"""Two `coachlab serve` processes and two workers of each kind on one PostgreSQL database:
+jobs are claimed with FOR UPDATE SKIP LOCKED, spread over both workers, applied once."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from tests.server.cluster import Cluster, Participants, audit, wait_applied
+from tests.server.conftest import pg_database
+from tests.support.postgres import PostgresServer
+
+BUDGET = 4
+
+
+@pytest.fixture
+def pg_url(pg_server: PostgresServer) -> Iterator[str]:
+    yield from pg_database(pg_server)
+
+
+def test_two_servers_two_workers_each_on_one_postgres(tmp_path: Path, pg_url: str) -> None:
+    cluster = Cluster(tmp_path, pg_url, servers=2, workers=2).start()
+    try:
+        study = cluster.create_study(
+            {
+                "name": "scale",
+                "task": "wipe",
+                "mode": "both",
+                "grid_rows": 2,
+                "grid_cols": 2,
+                "episode_steps": 4,
+                "budget": BUDGET,
+                "clip_ticks": 10,
+                "sampling": "uniform",
+                "true_phi": {"kind": "fixed", "value": 0.84},
+            }
+        )
+        people = Participants(cluster.urls, study, n=4, seed=1).start()
+        people.join(timeout=240)
+        assert cluster.factory is not None
+        wait_applied(cluster.factory)
+        counts = audit(cluster.factory, people.runs, BUDGET)
+    except BaseException:
+        print(cluster.logs())
+        raise
+    finally:
+        cluster.stop()
+    print("postgres scale:", counts)
+    assert counts["answers"] == 4 * BUDGET
+    # Both workers of each kind took jobs (claims never collided: every update applied once).
+    assert counts["claimers_render"] == 2 and counts["claimers_coach"] == 2
+    assert counts["claimers_sysid"] == 2
