@@ -24,6 +24,24 @@ def free_port() -> int:
         return port
 
 
+def wait_healthy(
+    url: str, proc: subprocess.Popen[bytes], log: Path, timeout_s: float = 60.0
+) -> None:
+    """Block until `url` answers /api/v1/health, or raise with the server's log."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if proc.poll() is not None:
+            raise RuntimeError(f"coachlab serve exited {proc.returncode}:\n{log.read_text()}")
+        try:
+            if httpx.get(f"{url}/api/v1/health", timeout=1.0).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"coachlab serve did not start:\n{log.read_text()}")
+        time.sleep(0.2)
+
+
 @dataclass
 class Served:
     url: str
@@ -90,18 +108,7 @@ def serve_subprocess(
         )
     url = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + startup_s
-        while True:
-            if proc.poll() is not None:
-                raise RuntimeError(f"coachlab serve exited {proc.returncode}:\n{log.read_text()}")
-            try:
-                if httpx.get(f"{url}/api/v1/health", timeout=1.0).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"coachlab serve did not start:\n{log.read_text()}")
-            time.sleep(0.2)
+        wait_healthy(url, proc, log, startup_s)
         yield Served(url, token, root, log)
     finally:
         proc.terminate()

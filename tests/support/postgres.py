@@ -17,6 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from server.harness import free_port
+
 SEARCH_DIRS = ("/usr/lib/postgresql/15/bin", "/usr/lib/postgresql/16/bin", "/usr/local/bin")
 
 
@@ -27,12 +29,6 @@ def find_pg_bin() -> Path | None:
             return Path(d)
     found = shutil.which("initdb")
     return Path(found).parent if found else None
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class PostgresServer:
