@@ -243,8 +243,10 @@ def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPubl
             f"query {q.id} was already answered (answer {existing.id}); a query takes one answer",
         )
     if same_id is not None:
+        # Name the other query only to its own session: answer ids are not a way in.
+        where = f" for query {same_id.query_id}" if same_id.session_id == session.id else ""
         raise AnswerRejected(
-            409, f"answer id {body.answer_id!r} was already used for query {same_id.query_id}"
+            409, f"answer id {body.answer_id!r} was already used{where}; send a fresh id"
         )
     if q.status != "ready" or q.served_at is None:
         raise AnswerRejected(409, f"query {q.id} is not open for answers (status {q.status})")
