@@ -105,7 +105,7 @@ class StudySession(Base):
     """What runs the arm: 'pi_actual' or 'expert (...)'."""
     state: Mapped[dict[str, Any]] = mapped_column(default=dict)
     """Progress bookkeeping (episodes, coverage per episode, SI errors), JSON."""
-    probe_slices: Mapped[bytes | None] = mapped_column(LargeBinary)
+    probe_slices: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
     """npy bytes: the session's fixed slices that SI estimates are read from."""
     answered: Mapped[int] = mapped_column(Integer, default=0)
     completion_code: Mapped[str | None] = mapped_column(String(32))
@@ -146,9 +146,9 @@ class Query(Base):
     """What the participant sees besides clips (grid view, planned move, N)."""
     truth: Mapped[dict[str, Any]] = mapped_column(default=dict)
     """Hidden: step outcome / clip outcomes that simulated teachers judge."""
-    sim_state: Mapped[bytes | None] = mapped_column(LargeBinary)
+    sim_state: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
     """Feedback: the simulation snapshot after this step (mj_getState + stack), to resume."""
-    slices: Mapped[bytes | None] = mapped_column(LargeBinary)
+    slices: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
     """Preference: npy bytes of the trajectory slices from this query's rollouts."""
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     ready_at: Mapped[datetime | None]
@@ -219,7 +219,7 @@ class ModelVersion(Base):
     """The answer whose update produced this version (None for the initial one)."""
     params: Mapped[dict[str, Any]] = mapped_column(default=dict)
     """COACH: SoftmaxPolicy.to_dict() (+ trace); SI: estimate, belief."""
-    weights: Mapped[bytes | None] = mapped_column(LargeBinary)
+    weights: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
     """SI: torch.save(SIModel.to_checkpoint()) bytes."""
     estimate: Mapped[float | None] = mapped_column(Float)
     loss: Mapped[float | None] = mapped_column(Float)
