@@ -355,3 +355,19 @@ def audit(
         "retries": sum(r.retries for r in runs),
         **{f"claimers_{k}": v for k, v in claimers.items()},
     }
+
+
+def small_both_study(name: str, budget: int) -> dict[str, Any]:
+    """A cheap interleaved study (2x2 grid, short clips, fixed φ) for multi-process tests."""
+    return {
+        "name": name,
+        "task": "wipe",
+        "mode": "both",
+        "grid_rows": 2,
+        "grid_cols": 2,
+        "episode_steps": 4,
+        "budget": budget,
+        "clip_ticks": 10,
+        "sampling": "uniform",
+        "true_phi": {"kind": "fixed", "value": 0.84},
+    }

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.server.cluster import Cluster, Participants, audit, wait_applied
+from tests.server.cluster import Cluster, Participants, audit, small_both_study, wait_applied
 from tests.server.conftest import pg_database
 
 KILLS = int(os.environ.get("COACHLAB_FAULT_KILLS", "4"))
@@ -44,20 +44,7 @@ def test_kill_9_under_load(tmp_path: Path, fault_db: str) -> None:
     killed: Counter[str] = Counter()
     stop = threading.Event()
     try:
-        study = cluster.create_study(
-            {
-                "name": "faults",
-                "task": "wipe",
-                "mode": "both",
-                "grid_rows": 2,
-                "grid_cols": 2,
-                "episode_steps": 4,
-                "budget": BUDGET,
-                "clip_ticks": 10,
-                "sampling": "uniform",
-                "true_phi": {"kind": "fixed", "value": 0.84},
-            }
-        )
+        study = cluster.create_study(small_both_study("faults", BUDGET))
         # Participants keep starting sessions until the last kill: load throughout.
         people = Participants(cluster.urls, study, n=2 + KILLS // 6, seed=3, until=stop).start()
         # Each process is killed in turn (shuffled rounds), at a random moment.

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.server.cluster import Cluster, Participants, audit, wait_applied
+from tests.server.cluster import Cluster, Participants, audit, small_both_study, wait_applied
 from tests.server.conftest import pg_database
 from tests.support.postgres import PostgresServer
 
@@ -23,20 +23,7 @@ def pg_url(pg_server: PostgresServer) -> Iterator[str]:
 def test_two_servers_two_workers_each_on_one_postgres(tmp_path: Path, pg_url: str) -> None:
     cluster = Cluster(tmp_path, pg_url, servers=2, workers=2).start()
     try:
-        study = cluster.create_study(
-            {
-                "name": "scale",
-                "task": "wipe",
-                "mode": "both",
-                "grid_rows": 2,
-                "grid_cols": 2,
-                "episode_steps": 4,
-                "budget": BUDGET,
-                "clip_ticks": 10,
-                "sampling": "uniform",
-                "true_phi": {"kind": "fixed", "value": 0.84},
-            }
-        )
+        study = cluster.create_study(small_both_study("scale", BUDGET))
         people = Participants(cluster.urls, study, n=4, seed=1).start()
         people.join(timeout=240)
         assert cluster.factory is not None
