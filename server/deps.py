@@ -9,7 +9,7 @@ from fastapi import Depends, HTTPException, Request, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
-from sqlalchemy.orm import Session, defer
+from sqlalchemy.orm import Session
 
 from server.models import Researcher, StudySession
 from server.security import hash_token, looks_like_token, token_matches
@@ -77,11 +77,8 @@ def get_participant(request: Request, db: SessionDep, creds: Credentials) -> Stu
     if creds is None or not looks_like_token(creds.credentials):
         raise _unauthorized("participant session")
     token = creds.credentials
-    stmt = (
-        select(StudySession)
-        .where(StudySession.token_hash == hash_token(token))
-        .options(defer(StudySession.probe_slices))  # npy blob: workers' business only
-    )
+    # The probe-slice blob is deferred on the model, so this lookup never loads it.
+    stmt = select(StudySession).where(StudySession.token_hash == hash_token(token))
     if request.method not in ("GET", "HEAD"):
         stmt = stmt.with_for_update()
     s = db.scalar(stmt)
