@@ -70,20 +70,19 @@ def get_researcher(db: SessionDep, creds: Credentials) -> Researcher:
 def get_participant(request: Request, db: SessionDep, creds: Credentials) -> StudySession:
     """The one session this participant token belongs to.
 
-    For writes the session row is locked (`SELECT ... FOR UPDATE` on PostgreSQL; SQLite
-    transactions are BEGIN IMMEDIATE already), so one session's answers are stored one
-    at a time: the check-then-insert of an answer cannot race a concurrent retry.
+    The lookup's transaction ends here, in the same worker thread: a transaction (and
+    with it SQLite's writer lock) never stays open across the hop from this dependency
+    to the route, where other requests would queue behind it. Write paths lock the
+    session row again inside their own transaction (`participation.answer`).
     """
     if creds is None or not looks_like_token(creds.credentials):
         raise _unauthorized("participant session")
     token = creds.credentials
     # The probe-slice blob is deferred on the model, so this lookup never loads it.
-    stmt = select(StudySession).where(StudySession.token_hash == hash_token(token))
-    if request.method not in ("GET", "HEAD"):
-        stmt = stmt.with_for_update()
-    s = db.scalar(stmt)
+    s = db.scalar(select(StudySession).where(StudySession.token_hash == hash_token(token)))
     if s is None or not token_matches(token, s.token_hash):
         raise _unauthorized("participant session")
+    db.commit()
     return s
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 from datetime import datetime, timedelta
 from typing import Any
 
-from sqlalchemy import and_, or_, select
+from sqlalchemy import and_, insert, or_, select
 from sqlalchemy.orm import Session
 
 from server.models import Job, utcnow
@@ -25,6 +25,14 @@ def enqueue(db: Session, kind: str, session_id: str, key: str, payload: dict[str
     db.add(Job(kind=kind, session_id=session_id, dedupe_key=key, payload=payload))
     db.flush()
     return True
+
+
+def enqueue_new(db: Session, kind: str, session_id: str, key: str, payload: dict[str, Any]) -> None:
+    """Add a job whose `key` the caller knows is new: one INSERT, no lookup (a duplicate
+    key still fails, on the unique index)."""
+    db.execute(
+        insert(Job).values(kind=kind, session_id=session_id, dedupe_key=key, payload=payload)
+    )
 
 
 def claim(db: Session, kind: str, worker_id: str, lease_s: float) -> Job | None:

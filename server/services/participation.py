@@ -11,10 +11,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy import func, insert, or_, select, update
+from sqlalchemy.orm import Session, lazyload
 
-from server.models import Answer, Participant, Query, Study, StudySession, utcnow
+from server.models import Answer, ModelVersion, Participant, Query, Study, StudySession, utcnow
 from server.schemas import (
     AnswerCreate,
     AnswerPublic,
@@ -31,7 +31,7 @@ from server.schemas import (
 from server.security import hash_token, new_token
 from server.services import jobs
 from server.services.streams import kinds
-from server.services.studies import candidate_values, study_config
+from server.services.studies import candidate_values, session_config, study_config
 
 
 class AnswerRejected(Exception):
@@ -90,7 +90,7 @@ def session_by_token(db: Session, token: str) -> StudySession | None:
 
 
 def progress(session: StudySession) -> ProgressPublic:
-    cfg = study_config(session.study)
+    cfg = session_config(session)
     st = session.state or {}
     return ProgressPublic(
         session_id=session.id,
@@ -203,10 +203,9 @@ def _parse(q: Query, body: AnswerCreate) -> _Parsed:
     return _Parsed("choice", None, ids.index(pref.clip_id), pref.clip_id)
 
 
-def _answer_public(a: Answer, session: StudySession, replayed: bool, db: Session) -> AnswerPublic:
-    from server.models import ModelVersion
-
-    mv = db.get(ModelVersion, a.model_version_before_id) if a.model_version_before_id else None
+def _answer_public(
+    a: Answer, session: StudySession, replayed: bool, version_before: int | None
+) -> AnswerPublic:
     return AnswerPublic(
         answer_id=a.id,
         query_id=a.query_id,
@@ -216,28 +215,49 @@ def _answer_public(a: Answer, session: StudySession, replayed: bool, db: Session
         choice=a.choice,
         clip_id=a.clip_id,
         received_at=a.received_at,
-        model_version_before=mv.number if mv else None,
+        model_version_before=version_before,
         replayed=replayed,
         progress=progress(session),
     )
 
 
 def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPublic:
-    """Store an answer and enqueue its update, or raise AnswerRejected (nothing written)."""
-    q = db.get(Query, body.query_id)
-    if q is None:
+    """Store an answer and enqueue its update, or raise AnswerRejected (nothing written).
+
+    The answer path is the hottest write of a study, so it issues two reads (the query
+    with its model version's number; any answer already on this query or with this id)
+    and the writes go out in one flush at commit.
+    """
+    # Lock the session's row (FOR UPDATE on PostgreSQL; SQLite's BEGIN IMMEDIATE holds the
+    # whole store) and re-read it, so the check-then-insert below cannot race a retry.
+    db.refresh(session, with_for_update=True)
+    row = db.execute(
+        select(Query, ModelVersion.number)
+        .outerjoin(ModelVersion, ModelVersion.id == Query.model_version_id)
+        .where(Query.id == body.query_id)
+        .options(lazyload(Query.clips))  # only a preference's check reads them
+    ).first()
+    if row is None:
         raise AnswerRejected(404, f"query {body.query_id!r} does not exist")
+    q, number = row
+    version_before: int | None = number
     if q.session_id != session.id:
         raise AnswerRejected(403, f"query {q.id} belongs to another session, not to yours")
     parsed = _parse(q, body)
-    existing = db.scalar(select(Answer).where(Answer.query_id == q.id))
-    same_id = db.get(Answer, body.answer_id)
+    clashes = db.scalars(
+        select(Answer).where(or_(Answer.query_id == q.id, Answer.id == body.answer_id))
+    ).all()
+    existing = next((x for x in clashes if x.query_id == q.id), None)
+    same_id = next((x for x in clashes if x.id == body.answer_id), None)
     if existing is not None:
         if existing.id == body.answer_id and (
             (existing.kind, existing.feedback, existing.choice)
             == (parsed.kind, parsed.feedback, parsed.choice)
         ):
-            return _answer_public(existing, session, True, db)
+            if existing.model_version_before_id != q.model_version_id:
+                mv = db.get(ModelVersion, existing.model_version_before_id)
+                version_before = mv.number if mv else None
+            return _answer_public(existing, session, True, version_before)
         raise AnswerRejected(
             409,
             f"query {q.id} was already answered (answer {existing.id}); a query takes one answer",
@@ -250,28 +270,47 @@ def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPubl
         )
     if q.status != "ready" or q.served_at is None:
         raise AnswerRejected(409, f"query {q.id} is not open for answers (status {q.status})")
-    a = Answer(
-        id=body.answer_id,
-        query_id=q.id,
-        session_id=session.id,
-        kind=parsed.kind,
-        feedback=parsed.feedback,
-        choice=parsed.choice,
-        clip_id=parsed.clip_id,
-        shown_at=body.shown_at or q.served_at,
-        answered_at=body.answered_at,
-        playback_position_s=body.playback_position_s,
-        model_version_before_id=q.model_version_id,
+    now = utcnow()
+    fields: dict[str, Any] = {
+        "id": body.answer_id,
+        "query_id": q.id,
+        "session_id": session.id,
+        "kind": parsed.kind,
+        "feedback": parsed.feedback,
+        "choice": parsed.choice,
+        "clip_id": parsed.clip_id,
+        "shown_at": body.shown_at or q.served_at,
+        "answered_at": body.answered_at,
+        "playback_position_s": body.playback_position_s,
+        "received_at": now,
+        "model_version_before_id": q.model_version_id,
+    }
+    # Plain INSERT/UPDATE statements, not unit-of-work objects: the same rows for a
+    # fraction of the ORM's bookkeeping (synchronize_session keeps `q` and `session`
+    # in step). The checks above ran in this transaction, which holds the session's row.
+    db.execute(insert(Answer).values(**fields))
+    db.execute(update(Query).where(Query.id == q.id).values(status="answered"))
+    done: dict[str, Any] = {}
+    if session.answered + 1 >= session_config(session).budget:
+        done = {
+            "status": "complete",
+            "completed_at": now,
+            "completion_code": secrets.token_hex(4).upper(),
+        }
+    db.execute(
+        update(StudySession)
+        .where(StudySession.id == session.id)
+        .values(answered=session.answered + 1, **done)
     )
-    db.add(a)
-    q.status = "answered"
-    session.answered += 1
-    budget = study_config(session.study).budget
-    if session.answered >= budget:
-        session.status = "complete"
-        session.completed_at = utcnow()
-        session.completion_code = secrets.token_hex(4).upper()
-    db.flush()
     worker = "coach" if q.kind == "feedback" else "sysid"
-    jobs.enqueue(db, worker, session.id, f"answer:{a.id}", {"op": "answer", "answer_id": a.id})
-    return _answer_public(a, session, False, db)
+    # The key holds the answer id, new by the checks above: no lookup needed (the unique
+    # constraint on the key still refuses a duplicate).
+    jobs.enqueue_new(
+        db,
+        worker,
+        session.id,
+        f"answer:{body.answer_id}",
+        {"op": "answer", "answer_id": body.answer_id},
+    )
+    a = Answer(**fields)  # not added: the row is written above; this shapes the reply
+    return _answer_public(a, session, False, version_before)

@@ -88,6 +88,19 @@ def study_config(study: Study) -> StudyConfig:
     return StudyConfig.model_validate(study.config)
 
 
+_CONFIGS: dict[str, StudyConfig] = {}
+"""Parsed configs by study id. A study's config never changes after it is created (no
+route edits one), so the answer path need not load the study row and re-validate it."""
+
+
+def session_config(session: StudySession) -> StudyConfig:
+    """The config of `session`'s study, loading the study row only the first time."""
+    cfg = _CONFIGS.get(session.study_id)
+    if cfg is None:
+        cfg = _CONFIGS[session.study_id] = study_config(session.study)
+    return cfg
+
+
 def to_public(db: Session, study: Study) -> StudyPublic:
     cfg = study_config(study)
     n = db.scalar(select(func.count()).where(StudySession.study_id == study.id)) or 0

@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import event, func, select, update
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import ORMExecuteState, Session, sessionmaker
 
 from server.app import create_app
 from server.db import transaction
@@ -66,21 +66,29 @@ def test_acknowledged_only_after_commit(
     fail = {"before": True}
 
     def _mark(db: Session, _ctx: Any, _objs: Any) -> None:
-        if any(isinstance(o, Answer) for o in db.new):
+        if any(isinstance(o, Answer) for o in db.new):  # an answer written as an object
             db.info["answer"] = True
 
+    def _mark_insert(state: ORMExecuteState) -> None:  # ... or by an INSERT statement
+        mapper = state.bind_mapper
+        if state.is_insert and mapper is not None and mapper.class_ is Answer:
+            state.session.info["answer"] = True
+
     def _boom(db: Session) -> None:
-        if fail["before"] and db.info.pop("answer", False):
+        pending = any(isinstance(o, Answer) for o in db.new)
+        if fail["before"] and (db.info.pop("answer", False) or pending):
             fail["before"] = False
             raise RuntimeError("disk full")  # the commit fails: nothing may be acknowledged
 
     event.listen(factory, "before_flush", _mark)
+    event.listen(factory, "do_orm_execute", _mark_insert)
     event.listen(factory, "before_commit", _boom)
     try:
         r = lossy_client.post("/api/v1/session/answers", json=body, headers=me)
     finally:
         event.remove(factory, "before_commit", _boom)
         event.remove(factory, "before_flush", _mark)
+        event.remove(factory, "do_orm_execute", _mark_insert)
     assert r.status_code == 500
     assert _count(factory, Answer) == 0
     with factory() as db:
@@ -90,15 +98,17 @@ def test_acknowledged_only_after_commit(
     lost = {"after": True}
 
     def _drop(db: Session) -> None:
-        if lost["after"]:
+        if lost["after"] and db.info.pop("answer", False):  # the commit that stored it
             lost["after"] = False
             raise RuntimeError("connection reset after commit")
 
+    event.listen(factory, "do_orm_execute", _mark_insert)
     event.listen(factory, "after_commit", _drop)
     try:
         r = lossy_client.post("/api/v1/session/answers", json=body, headers=me)
     finally:
         event.remove(factory, "after_commit", _drop)
+        event.remove(factory, "do_orm_execute", _mark_insert)
     assert r.status_code == 500 and _count(factory, Answer) == 1
     first = lossy_client.post("/api/v1/session/answers", json=body, headers=me)
     again = lossy_client.post("/api/v1/session/answers", json=body, headers=me)
