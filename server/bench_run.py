@@ -112,6 +112,8 @@ def run_bench(
                     "p95_wait_s": p95,
                     "feedback_p95_s": _p(lf, 95),
                     "preference_p95_s": _p(lp, 95),
+                    # Not part of the criterion (no answer precedes it), reported as is.
+                    "first_query_p95_s": _p([r.first_wait for r in runs if r.first_wait], 95),
                     "seconds": round(time.perf_counter() - lt, 1),
                 }
             )
@@ -132,6 +134,8 @@ def run_bench(
             "think_s": "longest clip duration of the query (watched once) + decide_s",
             "decide_s": decide_s,
             "wait_s": "answer POST sent -> GET /session/next returns the next query ready",
+            "first_query_s": "join -> first query ready (not a wait after an answer)",
+            "next": "GET /session/next?wait_s=5 (long-poll: returned when ready)",
             "arrival": "all participants of a level join at once",
         },
         "config": {

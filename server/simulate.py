@@ -30,6 +30,8 @@ class SessionRun:
     feedback_waits: list[float] = field(default_factory=list)
     """Seconds from sending an answer to the next query being ready (a feedback step next)."""
     preference_waits: list[float] = field(default_factory=list)
+    first_wait: float | None = None
+    """Seconds from joining to the first query being ready (no answer precedes it)."""
     coverage_by_episode: list[float] = field(default_factory=list)
     si_error: list[float] = field(default_factory=list)
     si_estimate: list[float] = field(default_factory=list)
@@ -47,6 +49,10 @@ def _request(client: httpx.Client, method: str, url: str, **kw: Any) -> httpx.Re
         except (httpx.ConnectError, httpx.ReadError, httpx.RemoteProtocolError, httpx.ReadTimeout):
             time.sleep(min(0.05 * 2**attempt, 1.0))
     raise RuntimeError(f"{method} {url}: server unreachable")
+
+
+LONG_POLL_S = 5.0
+"""How long GET next may be held by the server per request (see docs/server.md)."""
 
 
 @dataclass(frozen=True)
@@ -76,9 +82,13 @@ def run_session(
     poll_s: float = 0.02,
     timeout_s: float = 600.0,
     behaviour: Behaviour | None = None,
+    wait_s: float = LONG_POLL_S,
 ) -> SessionRun:
     """One participant: the wait recorded per answer runs from sending the answer to
-    the next query being ready (so render-ahead during the think time counts)."""
+    the next query being ready (so render-ahead during the think time counts).
+
+    GET next long-polls (`wait_s`: the server answers the moment the query is ready);
+    `wait_s=0` polls every `poll_s` instead, as a client of an older server would."""
     behaviour = behaviour or Behaviour()
     rng = np.random.default_rng(seed)
     research = {"Authorization": f"Bearer {token}"}
@@ -90,23 +100,33 @@ def run_session(
         me = {"Authorization": f"Bearer {joined['token']}"}
         fb_teacher = pref_teacher = None
         deadline = time.monotonic() + timeout_s
+        joined_at = time.perf_counter()
         sent_at: float | None = None
         shown_at = time.perf_counter()
         while time.monotonic() < deadline:
-            r = _request(client, "GET", "/api/v1/session/next", headers=me)
+            r = _request(
+                client,
+                "GET",
+                "/api/v1/session/next",
+                headers=me,
+                params={"wait_s": wait_s} if wait_s > 0 else None,
+            )
             r.raise_for_status()
             nxt = r.json()
             if nxt["status"] == "complete":
                 run.completion_code = nxt["progress"]["completion_code"]
                 break
             if nxt["status"] == "rendering":
-                time.sleep(poll_s)
+                if wait_s <= 0:
+                    time.sleep(poll_s)
                 continue
             q = nxt["query"]
             shown_at = time.perf_counter()
             if sent_at is not None:
                 waits = run.feedback_waits if q["kind"] == "feedback" else run.preference_waits
                 waits.append(shown_at - sent_at)
+            elif run.first_wait is None:
+                run.first_wait = shown_at - joined_at
             truth = _request(
                 client,
                 "GET",

@@ -1,7 +1,10 @@
 """Frames -> H.264 MP4 that Chromium plays, written content-addressed and atomically.
 
-libx264 through imageio-ffmpeg, yuv420p (the only 4:2:0 layout browsers decode),
-`+faststart` (the index first, so playback starts before the download ends). Each clip
+libx264, yuv420p (the only 4:2:0 layout browsers decode), `+faststart` (the index
+first, so playback starts before the download ends). The encoder runs in-process
+through PyAV when it is installed (`av`, whose wheels bundle libx264), else in the
+ffmpeg binary that imageio-ffmpeg ships, fed raw RGB frames over a pipe: a process
+per clip costs ~25 ms of CPU to start, more than encoding a 2 s clip. Each clip
 is streamed into a hidden temp file in the clip directory and renamed onto
 `<sha256>.mp4` only when complete; the poster (`<sha256>.png`) and a small metadata
 sidecar (`<sha256>.json`) are renamed into place first, so whoever sees the MP4 sees
@@ -12,20 +15,24 @@ is atomic and the contents are identical.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
+import io
 import json
 import os
+import subprocess
+import tempfile
 import uuid
-from collections.abc import Generator, Iterable, Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-import imageio.v3 as iio
 import imageio_ffmpeg
 import numpy as np
 from numpy.typing import NDArray
+from PIL import Image
 
 Frame = NDArray[np.uint8]
 SpecKey = str | Mapping[str, Any]
@@ -86,8 +93,21 @@ def file_sha256(path: Path) -> str:
 
 
 def png_bytes(frame: Frame) -> bytes:
-    data: bytes = iio.imwrite("<bytes>", frame, extension=".png")
-    return data
+    """PNG of `frame`, lightly compressed: a poster is written once per clip, on the
+    render path, and zlib's level 1 is ~5x faster than the default at nearly the size."""
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(frame)).save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+def x264_args(preset: str, crf: int, tune: str | None, threads: int | None) -> list[str]:
+    """The libx264 options of a clip (yuv420p, faststart, no metadata: deterministic bytes)."""
+    out = ["-c:v", "libx264", "-pix_fmt", "yuv420p", "-preset", preset, "-crf", str(crf)]
+    if tune:
+        out += ["-tune", tune]
+    if threads is not None:
+        out += ["-threads", str(threads)]
+    return [*out, "-movflags", "+faststart", "-map_metadata", "-1", "-fflags", "+bitexact"]
 
 
 @dataclass(frozen=True)
@@ -157,11 +177,144 @@ def load_clip(clip_dir: Path, key: str) -> Clip | None:
     )
 
 
+ENCODERS = ("auto", "pyav", "ffmpeg")
+
+
+@functools.cache
+def pyav_available() -> bool:
+    try:
+        import av
+    except ImportError:
+        return False
+    return "libx264" in av.codecs_available
+
+
+def default_encoder() -> str:
+    """What "auto" picks: "pyav" when PyAV with libx264 is installed, else "ffmpeg"."""
+    return "pyav" if pyav_available() else "ffmpeg"
+
+
+class _FfmpegEncoder:
+    """libx264 in an ffmpeg subprocess, raw RGB frames over its stdin."""
+
+    def __init__(self, path: Path, width: int, height: int, fps: int, x264: list[str]) -> None:
+        cmd = [
+            imageio_ffmpeg.get_ffmpeg_exe(),
+            "-nostdin",
+            "-y",
+            "-loglevel",
+            "error",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-s",
+            f"{width}x{height}",
+            "-r",
+            str(fps),
+            "-i",
+            "-",
+            *x264,
+            "-f",
+            "mp4",
+            str(path),
+        ]
+        # ffmpeg's few error lines go to a temp file: a pipe nobody reads could fill up.
+        self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - closed by kill/close
+        self._proc = subprocess.Popen(
+            cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._stderr
+        )
+
+    def _error(self, what: str) -> RuntimeError:
+        self._stderr.seek(0)
+        err = self._stderr.read()[-2000:].decode(errors="replace").strip()
+        return RuntimeError(f"ffmpeg {what}: {err}")
+
+    def write(self, frame: Frame) -> None:
+        assert self._proc.stdin is not None
+        try:
+            self._proc.stdin.write(np.ascontiguousarray(frame).data.cast("B"))
+        except BrokenPipeError:
+            self._proc.wait()
+            raise self._error(f"exited ({self._proc.returncode})") from None
+
+    def close(self) -> None:
+        assert self._proc.stdin is not None
+        with contextlib.suppress(BrokenPipeError):
+            self._proc.stdin.close()
+        if self._proc.wait() != 0:
+            raise self._error(f"failed ({self._proc.returncode})")
+        self._stderr.close()
+
+    def kill(self) -> None:
+        with contextlib.suppress(Exception):
+            if self._proc.stdin is not None:
+                self._proc.stdin.close()
+        if self._proc.poll() is None:
+            self._proc.kill()
+        self._proc.wait()
+        self._stderr.close()
+
+
+class _PyavEncoder:
+    """libx264 in this process through PyAV: no process start, no pipe."""
+
+    def __init__(
+        self,
+        path: Path,
+        width: int,
+        height: int,
+        fps: int,
+        preset: str,
+        crf: int,
+        tune: str | None,
+        threads: int | None,
+    ) -> None:
+        import av
+
+        self._av = av
+        opts = {"preset": preset, "crf": str(crf), **({"tune": tune} if tune else {})}
+        path.touch()  # the (hidden) name exists from the first frame, as with ffmpeg
+        try:
+            self._box = av.open(str(path), "w", format="mp4", options={"movflags": "+faststart"})
+            self._box.flags |= 1 << 3  # AVFMT_FLAG_BITEXACT: no muxer version in the file
+            stream = self._box.add_stream("libx264", rate=fps, options=opts)
+            stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
+            stream.codec_context.thread_count = threads or 0
+            stream.codec_context.flags |= av.codec.context.Flags.bitexact
+            self._stream = stream
+        except av.FFmpegError as err:
+            raise RuntimeError(f"PyAV libx264 could not start: {err}") from None
+
+    def write(self, frame: Frame) -> None:
+        vf = self._av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")
+        try:
+            self._box.mux(self._stream.encode(vf))
+        except self._av.FFmpegError as err:
+            raise RuntimeError(f"PyAV libx264 failed: {err}") from None
+
+    def close(self) -> None:
+        try:
+            self._box.mux(self._stream.encode(None))
+            self._box.close()
+        except self._av.FFmpegError as err:
+            raise RuntimeError(f"PyAV libx264 failed: {err}") from None
+
+    def kill(self) -> None:
+        with contextlib.suppress(Exception):
+            self._box.close()
+
+
 class ClipWriter:
-    """Streams frames into ffmpeg as they are rendered; `finish()` publishes the clip.
+    """Streams frames into the encoder as they are rendered; `finish()` publishes the clip.
 
     Use as a context manager: leaving the block by an exception (or without
     `finish`) removes the temp file, so nothing partial is ever left behind.
+
+    `preset`/`tune`/`threads` are x264's: a render worker's clips are a second or two
+    long, so it encodes with `ultrafast` and one thread (see `core.render.renderer`);
+    the defaults keep the smaller files of `veryfast` for offline use. `encoder`:
+    "auto" (PyAV if installed, else ffmpeg), "pyav" or "ffmpeg".
     """
 
     def __init__(
@@ -174,20 +327,30 @@ class ClipWriter:
         key: str | None = None,
         crf: int = 23,
         preset: str = "veryfast",
+        tune: str | None = "animation",
+        threads: int | None = None,
         poster_index: int = 0,
+        encoder: str = "auto",
     ) -> None:
+        if encoder not in ENCODERS:
+            raise ValueError(f"encoder={encoder!r} must be one of {ENCODERS}")
+        if encoder == "pyav" and not pyav_available():
+            raise ValueError("encoder='pyav' needs PyAV (`pip install av`) with libx264")
         self.clip_dir = Path(clip_dir)
         self.width, self.height = check_size(width, height)
         self.fps = check_fps(fps)
         self.key = key
         self.crf = crf
         self.preset = preset
+        self.tune = tune
+        self.threads = threads
         self.poster_index = poster_index
+        self.encoder = encoder if encoder != "auto" else default_encoder()
         self.n_frames = 0
         self._poster: Frame | None = None
         self._last: Frame | None = None
         self._tmp = self.clip_dir / f"{PARTIAL_PREFIX}{uuid.uuid4().hex}.mp4"
-        self._gen: Generator[None, bytes | None, None] | None = None
+        self._enc: _FfmpegEncoder | _PyavEncoder | None = None
         self._closed = False
 
     @property
@@ -195,36 +358,12 @@ class ClipWriter:
         """True once finished or aborted (a second finish/append raises)."""
         return self._closed
 
-    def _open(self) -> None:
+    def _open(self) -> _FfmpegEncoder | _PyavEncoder:
         self.clip_dir.mkdir(parents=True, exist_ok=True)
-        gen = imageio_ffmpeg.write_frames(
-            str(self._tmp),
-            (self.width, self.height),
-            fps=self.fps,
-            codec="libx264",
-            pix_fmt_in="rgb24",
-            pix_fmt_out="yuv420p",
-            quality=None,
-            bitrate=None,
-            macro_block_size=2,
-            ffmpeg_log_level="error",
-            output_params=[
-                "-preset",
-                self.preset,
-                "-crf",
-                str(self.crf),
-                "-tune",
-                "animation",
-                "-movflags",
-                "+faststart",
-                "-map_metadata",
-                "-1",
-                "-fflags",
-                "+bitexact",
-            ],
-        )
-        gen.send(None)
-        self._gen = gen
+        size = (self._tmp, self.width, self.height, self.fps)
+        if self.encoder == "pyav":
+            return _PyavEncoder(*size, self.preset, self.crf, self.tune, self.threads)
+        return _FfmpegEncoder(*size, x264_args(self.preset, self.crf, self.tune, self.threads))
 
     def append(self, frame: Frame) -> None:
         if self._closed:
@@ -234,10 +373,9 @@ class ClipWriter:
                 f"frame {self.n_frames} is {frame.shape} {frame.dtype}; expected "
                 f"({self.height}, {self.width}, 3) uint8"
             )
-        if self._gen is None:
-            self._open()
-        assert self._gen is not None
-        self._gen.send(np.ascontiguousarray(frame).tobytes())
+        if self._enc is None:
+            self._enc = self._open()
+        self._enc.write(frame)
         if self.n_frames == self.poster_index:
             self._poster = frame.copy()
         self._last = frame
@@ -254,13 +392,17 @@ class ClipWriter:
         if self.n_frames == 0:
             self.abort()
             raise ValueError("a clip needs at least one frame, got 0")
-        assert self._gen is not None and self._last is not None
+        assert self._enc is not None and self._last is not None
         self._closed = True
         try:
-            self._gen.close()
-            self._gen = None
-            key = self.key or file_sha256(self._tmp)
             poster = self._poster if self._poster is not None else self._last
+            enc, self._enc = self._enc, None
+            try:
+                enc.close()
+            except BaseException:
+                enc.kill()
+                raise
+            key = self.key or file_sha256(self._tmp)
             clip = Clip(
                 self.clip_dir / f"{key}.mp4",
                 key,
@@ -279,13 +421,12 @@ class ClipWriter:
 
     def abort(self) -> None:
         self._closed = True
-        if self._gen is not None:
-            with contextlib.suppress(Exception):
-                self._gen.close()
-            self._gen = None
         self._cleanup()
 
     def _cleanup(self) -> None:
+        enc, self._enc = self._enc, None
+        if enc is not None:
+            enc.kill()
         with contextlib.suppress(FileNotFoundError):
             self._tmp.unlink()
 

@@ -32,13 +32,37 @@ from core.render.overlay import draw_force_bar, force_rgba
 from core.sim.scene import Scene
 
 DEFAULT_WIDTH, DEFAULT_HEIGHT = 320, 240
+TICK_HZ = 20
+"""The policy (control) rate: one simulation tick per 1/20 s."""
 DEFAULT_FPS = 20
 """One frame per 20 Hz policy tick: clips play in real time."""
+SERVER_FPS = 10
+"""The web app's clips: one frame every second tick, still in real time. A frame costs
+~3 ms to render and ~1 ms to encode on llvmpipe at 320x240, so this halves a clip's
+cost; the arm moves a few cm per 0.1 s, smooth enough to follow the sponge, the
+force colour and the wiped cells (the last state of a step is always shown)."""
+SERVER_PRESET = "ultrafast"
+"""x264 preset of the web app's clips: ~40% less encoder CPU than `veryfast` for
+files about twice the size (~60 kB for a 2 s clip at 320x240)."""
 DEFAULT_MSAA_SAMPLES = 0
 """llvmpipe renders 320x240 ~2.5x faster without MSAA (4 samples is MuJoCo's default);
 the edges stay acceptable at clip sizes, and H.264 softens them anyway."""
 DEFAULT_SLICES = 12
 """Cylinder/capsule tessellation (MuJoCo's default is 28): ~1.5x faster, links still round."""
+
+
+PLAIN_PLANE_RGBA = (0.6, 0.6, 0.62, 1.0)
+"""The floor's colour without its checker texture."""
+
+
+def untextured_planes(scene: mujoco.MjvScene) -> None:
+    """Give planes (the floor) a plain grey: with textures off they would show their
+    material's white. Sampling the floor's checker texture is ~1/3 of a 320x240 frame
+    on llvmpipe, for a floor that is a sliver at the image's edge."""
+    for i in range(scene.ngeom):
+        g = scene.geoms[i]
+        if g.type == mujoco.mjtGeom.mjGEOM_PLANE:
+            g.rgba[:] = PLAIN_PLANE_RGBA
 
 
 def measured_force(scene: Scene) -> float:
@@ -62,8 +86,12 @@ class ClipRenderer:
         tint_tool: bool = True,
         crf: int = 23,
         preset: str = "veryfast",
+        tune: str | None = "animation",
+        threads: int | None = None,
         msaa_samples: int = DEFAULT_MSAA_SAMPLES,
         slices: int = DEFAULT_SLICES,
+        textures: bool = True,
+        encoder: str = "auto",
     ) -> None:
         self.clip_dir = Path(clip_dir)
         self.width, self.height = check_size(width, height)
@@ -73,10 +101,18 @@ class ClipRenderer:
         self.tint_tool = tint_tool
         self.crf = crf
         self.preset = preset
+        self.tune = tune
+        self.threads = threads
         if msaa_samples < 0 or slices < 3:
             raise ValueError(f"msaa_samples={msaa_samples} must be >= 0 and slices={slices} >= 3")
         self.msaa_samples = msaa_samples
         self.slices = slices
+        self.textures = textures
+        self.encoder = encoder
+        """x264 in-process (PyAV) or in an ffmpeg subprocess: see `core.render.encode`."""
+        self._option = mujoco.MjvOption()
+        if not textures:
+            self._option.flags[mujoco.mjtVisFlag.mjVIS_TEXTURE] = 0
         self.renderers_created = 0
         """How many GL renderers this object opened (reuse keeps it at one per model)."""
         # id(model) -> (model, renderer): holding the model keeps its id from being reused.
@@ -132,6 +168,13 @@ class ClipRenderer:
     ) -> None:
         self.close()
 
+    def tick_stride(self, tick_hz: int = TICK_HZ) -> int:
+        """Record a frame every this many `tick_hz` simulation ticks, so a clip at `fps`
+        plays in real time; ValueError when `fps` does not divide `tick_hz`."""
+        if tick_hz % self.fps:
+            raise ValueError(f"fps={self.fps} must divide the tick rate {tick_hz} Hz")
+        return tick_hz // self.fps
+
     # -- frames -----------------------------------------------------------------------
     def frame(
         self,
@@ -150,9 +193,11 @@ class ClipRenderer:
         """
         renderer = self.renderer_for(scene.model)
         cam = resolve_camera(scene.model, self.camera if camera is None else camera)
-        renderer.update_scene(scene.data, camera=cam)
+        renderer.update_scene(scene.data, camera=cam, scene_option=self._option)
         f = measured_force(scene) if force is None else float(force)
         mj_scene = renderer.scene
+        if not self.textures:
+            untextured_planes(mj_scene)
         if self.tint_tool:
             tint_geom(mj_scene, scene.tool_geom, force_rgba(f))
         if grid is not None:
@@ -179,8 +224,10 @@ class ClipRenderer:
             "tint_tool": self.tint_tool,
             "crf": self.crf,
             "preset": self.preset,
+            "tune": self.tune,
             "msaa_samples": self.msaa_samples,
             "slices": self.slices,
+            "textures": self.textures,
         }
 
     def key_for(self, spec_key: SpecKey) -> str:
@@ -201,7 +248,10 @@ class ClipRenderer:
             key=key,
             crf=self.crf,
             preset=self.preset,
+            tune=self.tune,
+            threads=self.threads,
             poster_index=poster_index,
+            encoder=self.encoder,
         )
 
     def write_clip(

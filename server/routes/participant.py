@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Response, status
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Request, Response, status
+from fastapi import Query as QueryParam
+from fastapi.concurrency import run_in_threadpool
+from sqlalchemy.orm import Session
 
 from server.deps import ParticipantDep, SessionDep, SettingsDep
-from server.models import Study
+from server.models import Study, StudySession
 from server.schemas import (
     AnswerCreate,
     AnswerPublic,
@@ -16,6 +21,8 @@ from server.schemas import (
     ProgressPublic,
 )
 from server.services import participation
+from server.services.waiting import MAX_WAIT_S, ReadyWaiter
+from server.settings import Settings
 
 router = APIRouter(tags=["participant"])
 ERRORS: dict[int | str, dict[str, object]] = {
@@ -48,16 +55,55 @@ def get_progress(session: ParticipantDep) -> ProgressPublic:
     response_model=NextQueryPublic,
     responses={**ERRORS, 202: {"model": NextQueryPublic, "description": "still rendering"}},
 )
-def next_query(
-    db: SessionDep, session: ParticipantDep, settings: SettingsDep, response: Response
+async def next_query(
+    request: Request,
+    db: SessionDep,
+    session: ParticipantDep,
+    settings: SettingsDep,
+    response: Response,
+    wait_s: Annotated[
+        float,
+        QueryParam(
+            ge=0,
+            le=MAX_WAIT_S,
+            description="long-poll: hold the request up to this many seconds until the "
+            "next query is ready (0: answer at once)",
+        ),
+    ] = 0.0,
 ) -> NextQueryPublic:
-    out = participation.next_query(db, session, settings.retry_after_s)
-    db.commit()
+    out = await run_in_threadpool(_next_committed, db, session, settings)
+    # No transaction is open while waiting: the wait holds no lock and no thread.
+    if (
+        out.status == "rendering"
+        and wait_s > 0
+        and await _waiter(request).wait(session.id, session.answered, wait_s)
+    ):
+        out = await run_in_threadpool(_next_committed, db, session, settings)
     if out.status == "rendering":
         response.status_code = status.HTTP_202_ACCEPTED
         response.headers["Retry-After"] = str(settings.retry_after_s)
     response.headers["Cache-Control"] = "no-store"
     return out
+
+
+def _next_committed(db: Session, session: StudySession, settings: Settings) -> NextQueryPublic:
+    out = participation.next_query(db, session, settings.retry_after_s)
+    db.commit()
+    return out
+
+
+def _waiter(request: Request) -> ReadyWaiter:
+    waiter: ReadyWaiter | None = getattr(request.app.state, "ready_waiter", None)
+    if waiter is None:
+        settings: Settings = request.app.state.settings
+        url, prefix = settings.database_url, "sqlite:///"
+        path = url[len(prefix) :] if url.startswith(prefix) else ""
+        waiter = ReadyWaiter(
+            request.app.state.session_factory,
+            sqlite_path=path if path not in ("", ":memory:") else "",
+        )
+        request.app.state.ready_waiter = waiter
+    return waiter
 
 
 @router.post(

@@ -164,29 +164,42 @@ def _coach_step(
 def likely_moves(
     db: Session, session: StudySession, prev: Query | None, index: int, state: int
 ) -> list[int]:
-    """The four moves of feedback query `index` (at `state`), the ones `_plan` can pick
-    first: exactly the planned move when the answer to `prev` is applied or stored,
-    else the move under each possible feedback on `prev` (0, +1, -1), then the rest by
-    probability. The render worker renders branches in this order."""
+    """The moves `_plan` can pick for feedback query `index` (at `state`), likeliest first.
+
+    Exactly the planned move when the answer to `prev` is applied or stored; else the
+    move under each feedback the answer can carry (+1, 0, -1): at most three distinct
+    moves, often one or two, never the fourth. Moves that more feedback values lead to
+    come first, then the one of the feedback that `prev`'s visible outcome suggests
+    (a step into an unwiped cell is mostly encouraged, a bump or a revisit discouraged).
+    The render worker renders speculative branches in this order and no others."""
     mv = latest_version(db, session.id, "coach")
     if mv is None:
         return [0, 1, 2, 3]
     policy = SoftmaxPolicy.from_dict(mv.params["policy"])
-    first: list[int] = []
     answer = (
         db.scalar(select(Answer).where(Answer.query_id == prev.id)) if prev is not None else None
     )
     if prev is None or (answer is not None and mv.answer_id == answer.id):
-        first.append(planned_move(session, policy, index, state))
-    elif answer is not None and answer.feedback is not None:
+        return [int(planned_move(session, policy, index, state))]
+    if answer is not None and answer.feedback is not None:
         known = _coach_step(session, mv, prev, answer.feedback)[0]
-        first.append(planned_move(session, known, index, state))
-    else:
-        for f in (0, 1, -1):
-            pol = policy if f == 0 else _coach_step(session, mv, prev, f)[0]
-            first.append(planned_move(session, pol, index, state))
-    order = [int(m) for m in np.argsort(-policy.probs(state), kind="stable")]
-    return list(dict.fromkeys([*first, *order]))
+        return [int(planned_move(session, known, index, state))]
+    votes: dict[int, int] = {}
+    for f in _feedback_guesses(prev):
+        pol = policy if f == 0 else _coach_step(session, mv, prev, f)[0]
+        m = int(planned_move(session, pol, index, state))
+        votes[m] = votes.get(m, 0) + 1
+    return sorted(votes, key=lambda m: -votes[m])  # stable: ties keep the guess order
+
+
+def _feedback_guesses(prev: Query) -> tuple[int, int, int]:
+    """The feedback values in the order a teacher is likely to give them for `prev`."""
+    step = (prev.truth or {}).get("step", {})
+    if step.get("wall_bump") or step.get("revisit"):
+        return (-1, 0, 1)
+    if step.get("entered_unwiped"):
+        return (1, 0, -1)
+    return (0, 1, -1)
 
 
 def next_state_after(session: StudySession, q: Query) -> int:

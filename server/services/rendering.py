@@ -57,9 +57,37 @@ def feedback_grid(session: StudySession) -> FeedbackGrid:
     return FeedbackGrid(cfg.grid_rows, cfg.grid_cols, steps, float(height))
 
 
+SPECULATIVE_PREFIX = "fbspec:"
+"""Dedupe-key prefix of a speculative branch's continuation job (see `render_feedback`)."""
+
+
+def is_speculative_key(key: str) -> bool:
+    """A render job that only guesses: `fb:<session>:<seq>` (render ahead of the answer)
+    or its continuations; `fb:<session>:<seq>:<move>` and `pref:...` jobs are needed."""
+    return key.startswith(SPECULATIVE_PREFIX) or (key.startswith("fb:") and key.count(":") == 2)
+
+
+def job_lead(key: str, answered: int, pref_seq: dict[str, int]) -> int | None:
+    """How many queries ahead of its participant a render job's query is (0: the one they
+    are waiting for now), or None when the key does not say (its seq is looked up)."""
+    parts = key.split(":")
+    if parts[0] in ("fb", SPECULATIVE_PREFIX[:-1]) and len(parts) >= 3:
+        return int(parts[2]) - answered
+    if parts[0] == "pref" and parts[1] in pref_seq:
+        return pref_seq[parts[1]] - answered
+    return None
+
+
 def render_feedback(
     factory: sessionmaker[Session], job: Job, sim: FeedbackSimulator, controller_label: str
 ) -> None:
+    """Render one branch of feedback query `index`: the one a 'rendering' query waits for
+    (its move is decided), else, speculatively, the likeliest possible move not rendered
+    yet. A speculative job renders one branch and re-enqueues itself for the next, so a
+    needed job (claimed first, see `server.workers.runner.claim_render`) never waits
+    behind more than one speculative branch. Only a step that directly follows the
+    previous feedback step is rendered ahead (mode 'feedback'): in mode 'both' a
+    preference comes in between, and the step is rendered once its move is known."""
     index = int(job.payload["index"])
     with transaction(factory) as db:
         session = db.get(StudySession, job.session_id)
@@ -93,106 +121,108 @@ def render_feedback(
                     int(prev.payload["step_index"]) + 1,
                 )
                 from_state = prev.sim_state
+        ahead = index > 0 and seq == seq_of(cfg.mode, "feedback", index - 1) + 1
         seed = session.seed
         session_id = session.id
-    state = from_state if from_state is not None else sim.initial_state(grid, seed + episode)
-    s = sim.grid_state(grid, state)["state"]
-    with transaction(factory) as db:
-        session = db.get(StudySession, session_id)
-        assert session is not None
-        prev_q = db.get(Query, prev_id) if prev_id is not None else None
-        # The move the answer will select is (nearly always) known now: render it first.
-        order = likely_moves(db, session, prev_q, index, s)
-    done_moves: set[int] = set()
-    while len(done_moves) < 4:
-        with transaction(factory) as db:
-            siblings = db.scalars(
-                select(Query).where(Query.session_id == session_id, Query.seq == seq)
-            ).all()
+        siblings = db.scalars(
+            select(Query).where(Query.session_id == session_id, Query.seq == seq)
+        ).all()
         if any(q.status in ("ready", "answered") for q in siblings):
             return
         waiting = [q.branch for q in siblings if q.status == "rendering"]
         have = {q.branch for q in siblings if q.status in ("speculative", "discarded")}
-        done_moves |= have
-        if waiting:
-            move = waiting[0]
-        else:
-            todo = [m for m in order if m not in done_moves]
-            if not todo:
-                return
-            move = todo[0]
-        result = sim.render_branch(grid, state, move)
-        done_moves.add(move)
-        payload = {**base, "episode": episode, "step_index": step_index, "row": result.row}
-        truth = {
-            "step": {
-                "entered_unwiped": result.row["entered_unwiped"],
-                "revisit": result.row["revisit"],
-                "wall_bump": result.row["wall_bump"],
-                "step_index": step_index,
-            }
-        }
+    if not waiting and not ahead:
+        return
+    state = from_state if from_state is not None else sim.initial_state(grid, seed + episode)
+    s = sim.grid_state(grid, state)["state"]
+    todo: list[int] = []
+    if waiting:
+        move = waiting[0]
+    else:
         with transaction(factory) as db:
-            row = db.scalar(
-                select(Query).where(
-                    Query.session_id == session_id, Query.seq == seq, Query.branch == move
-                )
-            )
-            if row is not None and row.status != "rendering":
-                continue
-            others_decided = db.scalar(
-                select(Query.id).where(
-                    Query.session_id == session_id,
-                    Query.seq == seq,
-                    Query.branch != move,
-                    Query.status.in_(DECIDED),
-                )
-            )
-            if row is None:
-                row = Query(
-                    session_id=session_id,
-                    seq=seq,
-                    branch=move,
-                    kind="feedback",
-                    status="discarded" if others_decided else "speculative",
-                )
-                db.add(row)
-                promote = False
-            else:
-                promote = True
-            row.payload = {**payload, **({"planned_state": s} if promote else {})}
-            row.truth = truth
-            row.sim_state = result.post_state
-            row.render_s = result.render_s
-            db.flush()
-            db.add(
-                _clip_row(
-                    row.id,
-                    0,
-                    result.clip_path,
-                    result.clip_key,
-                    result.frames,
-                    result.fps,
-                    result.width,
-                    result.height,
-                )
-            )
-            if promote:
-                row.status = "ready"
-                row.ready_at = utcnow()
-                session = db.get(StudySession, session_id)
-                assert session is not None
-                if index + 1 < stream_budget(cfg.mode, "feedback", cfg.budget):
-                    nxt = seq_of(cfg.mode, "feedback", index + 1)
-                    jobs.enqueue(
-                        db,
-                        "render",
-                        session_id,
-                        f"fb:{session_id}:{nxt}",
-                        {"op": "feedback", "index": index + 1},
-                    )
-        if promote:
+            session = db.get(StudySession, session_id)
+            assert session is not None
+            prev_q = db.get(Query, prev_id) if prev_id is not None else None
+            todo = [m for m in likely_moves(db, session, prev_q, index, s) if m not in have]
+        if not todo:
             return
+        move = todo[0]
+    result = sim.render_branch(grid, state, move)
+    payload = {**base, "episode": episode, "step_index": step_index, "row": result.row}
+    truth = {
+        "step": {
+            "entered_unwiped": result.row["entered_unwiped"],
+            "revisit": result.row["revisit"],
+            "wall_bump": result.row["wall_bump"],
+            "step_index": step_index,
+        }
+    }
+    with transaction(factory) as db:
+        row = db.scalar(
+            select(Query).where(
+                Query.session_id == session_id, Query.seq == seq, Query.branch == move
+            )
+        )
+        if row is not None and row.status != "rendering":
+            return
+        others_decided = db.scalar(
+            select(Query.id).where(
+                Query.session_id == session_id,
+                Query.seq == seq,
+                Query.branch != move,
+                Query.status.in_(DECIDED),
+            )
+        )
+        if row is None:
+            row = Query(
+                session_id=session_id,
+                seq=seq,
+                branch=move,
+                kind="feedback",
+                status="discarded" if others_decided else "speculative",
+            )
+            db.add(row)
+            promote = False
+        else:
+            promote = True
+        row.payload = {**payload, **({"planned_state": s} if promote else {})}
+        row.truth = truth
+        row.sim_state = result.post_state
+        row.render_s = result.render_s
+        db.flush()
+        db.add(
+            _clip_row(
+                row.id,
+                0,
+                result.clip_path,
+                result.clip_key,
+                result.frames,
+                result.fps,
+                result.width,
+                result.height,
+            )
+        )
+        if promote:
+            row.status = "ready"
+            row.ready_at = utcnow()
+            nxt = seq_of(cfg.mode, "feedback", index + 1)
+            # Render ahead only a step that directly follows this one (see the docstring).
+            if nxt == seq + 1 and index + 1 < stream_budget(cfg.mode, "feedback", cfg.budget):
+                jobs.enqueue(
+                    db,
+                    "render",
+                    session_id,
+                    f"fb:{session_id}:{nxt}",
+                    {"op": "feedback", "index": index + 1},
+                )
+        elif not others_decided and len(todo) > 1:
+            jobs.enqueue(
+                db,
+                "render",
+                session_id,
+                f"{SPECULATIVE_PREFIX}{session_id}:{seq}:{len(have) + 1}",
+                {"op": "feedback", "index": index},
+            )
 
 
 def render_preference(

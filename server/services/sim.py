@@ -14,6 +14,7 @@ import importlib
 import io
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,15 +29,31 @@ from core.planner.grid import Cell, GridSpec, Move
 from core.policy.controller import ExpertController, LowLevelController
 from core.policy.tasks import TaskEnv, make_env, phi_option
 from core.render.decor import GridDecor
-from core.render.renderer import ClipRenderer
+from core.render.renderer import SERVER_FPS, SERVER_PRESET, ClipRenderer
 from core.sim.envs import WipeEnv
 from core.sim.params import DESK_HEIGHT_DEFAULT
 from core.sysid.slices import make_slices, slice_state
 
 FloatArray = NDArray[np.float64]
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
-WALL_BUMP_FRAMES = 10
+WALL_BUMP_S = 0.5
 """A wall bump runs no ticks; its clip holds the still arm for half a second."""
+
+
+def server_renderer(clip_dir: Path | str, width: int, height: int) -> ClipRenderer:
+    """The render worker's ClipRenderer: 10 fps (a frame every second 20 Hz tick, still
+    real time), x264 `ultrafast` on one thread, a plain floor (no texture sampling);
+    each measured in docs/server.md."""
+    return ClipRenderer(
+        clip_dir,
+        width,
+        height,
+        fps=SERVER_FPS,
+        preset=SERVER_PRESET,
+        tune=None,
+        threads=1,
+        textures=False,
+    )
 
 
 def load_controller(task: str, models_dir: Path | None) -> tuple[LowLevelController, str]:
@@ -89,9 +106,33 @@ def snapshot(aenv: AbstractEnv) -> bytes:
     return buf.getvalue()
 
 
+_DECODED_MAX = 16
+_decoded: OrderedDict[bytes, dict[str, NDArray[Any]]] = OrderedDict()
+_decoded_lock = threading.Lock()
+
+
+def _decode_snapshot(blob: bytes) -> dict[str, NDArray[Any]]:
+    """The arrays of a snapshot, parsed once: a feedback query restores the same state
+    for each of its branches, and unzipping the npz costs more than applying it."""
+    with _decoded_lock:
+        hit = _decoded.get(blob)
+        if hit is not None:
+            _decoded.move_to_end(blob)
+            return hit
+    with np.load(io.BytesIO(blob)) as z:
+        arrays = {k: z[k] for k in z.files}
+    for a in arrays.values():
+        a.setflags(write=False)  # shared between restores: never written
+    with _decoded_lock:
+        _decoded[blob] = arrays
+        while len(_decoded) > _DECODED_MAX:
+            _decoded.popitem(last=False)
+    return arrays
+
+
 def restore(aenv: AbstractEnv, blob: bytes) -> None:
     """Put `aenv` back into the state `snapshot` recorded (in place; views stay valid)."""
-    z = np.load(io.BytesIO(blob))
+    z = _decode_snapshot(blob)
     env, stack, world = aenv.env, aenv.env.stack, aenv.world
     scene = env.scene
     height = float(z["desk_height"][0])
@@ -201,19 +242,24 @@ class FeedbackSimulator:
         decor = GridDecor(spec, frozenset(before_wiped), before_cell, goal_cell)
         nominal = float(aenv.env.stack.config.admittance.stiffness[2]) * aenv.env.expert.press_depth
         r = self.renderer
+        stride = r.tick_stride()
         with r.writer() as writer:
             writer.append(r.frame(scene, grid=decor, nominal_force=nominal))
             if goal_cell == before_cell:
                 step = aenv.step(Move(move))
-                for _ in range(WALL_BUMP_FRAMES - 1):
-                    writer.append(r.frame(scene, grid=decor, nominal_force=nominal))
+                still = r.frame(scene, grid=decor, nominal_force=nominal)  # nothing moves
+                for _ in range(max(1, round(WALL_BUMP_S * r.fps)) - 1):
+                    writer.append(still)
             else:
-                # Drive like AbstractEnv.step does, but render every tick.
+                # Drive like AbstractEnv.step does, but film every `stride`-th tick.
                 original = aenv.env.step
+                ticks = [0]
 
                 def step_and_render(action: Any) -> Any:
                     out = original(action)
-                    writer.append(r.frame(scene, grid=decor, nominal_force=nominal))
+                    ticks[0] += 1
+                    if ticks[0] % stride == 0:
+                        writer.append(r.frame(scene, grid=decor, nominal_force=nominal))
                     return out
 
                 aenv.env.step = step_and_render  # type: ignore[method-assign]
@@ -221,6 +267,8 @@ class FeedbackSimulator:
                     step = aenv.step(Move(move))
                 finally:
                     del aenv.env.step
+                if ticks[0] % stride:  # always show where the step ended
+                    writer.append(r.frame(scene, grid=decor, nominal_force=nominal))
             clip = writer.finish()
         tr = step.transition
         row = step.to_row()
@@ -331,11 +379,13 @@ class PreferenceSimulator:
             nominal = float(env.stack.config.admittance.stiffness[2]) * env.expert.press_depth
         r = self.renderer
         writer = r.writer() if (render and r is not None) else None
+        stride = r.tick_stride() if r is not None else 1
         goal = (float(env.goal[0]), float(env.goal[1])) if isinstance(env, WipeEnv) else None
         try:
             if writer is not None and r is not None:
                 writer.append(r.frame(env.scene, goal_xy=goal, nominal_force=nominal or None))
-            for _ in range(ticks or env.max_steps):
+            n_ticks = ticks or env.max_steps
+            for tick in range(1, n_ticks + 1):
                 a = controller.action(env, obs, belief)
                 states.append(slice_state(task, obs))
                 actions.append(np.asarray(a, dtype=np.float64))
@@ -347,7 +397,8 @@ class PreferenceSimulator:
                     frames_scores.append(info["in_band_fraction"])
                 else:
                     frames_scores.append(-info["cube_distance"])
-                if writer is not None and r is not None:
+                last = terminated or truncated or tick == n_ticks
+                if writer is not None and r is not None and (tick % stride == 0 or last):
                     writer.append(r.frame(env.scene, goal_xy=goal, nominal_force=nominal or None))
                 if terminated or truncated:
                     break

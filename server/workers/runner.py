@@ -5,21 +5,144 @@ from __future__ import annotations
 import logging
 import os
 import socket
+import sqlite3
 import threading
+import time
 import traceback
 from collections.abc import Callable
+from datetime import timedelta
 from typing import Any
 
-from sqlalchemy import update
+from sqlalchemy import and_, or_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db import make_engine, make_session_factory, transaction
-from server.models import Job, StudySession, utcnow
+from server.models import Job, Query, StudySession, utcnow
 from server.services import jobs
 from server.settings import Settings
 
 log = logging.getLogger("coachlab.worker")
 Handler = Callable[[sessionmaker[Session], Job], None]
+CLAIM_WINDOW = 64
+"""How many of the oldest claimable render jobs `claim_render` ranks."""
+NEWCOMER_HOLD_S = 5.0
+"""How long after joining a session not yet shown a query ranks behind sessions under
+way (`claim_render`): bounds the extra wait a newcomer's first query can get."""
+FULL_CLAIM_EVERY_S = 1.0
+"""An idle worker that only peeks (SQLite) still tries a real claim this often, so a
+job whose lease ran out (its worker died) is picked up too."""
+
+
+def claim_render(db: Session, worker_id: str, lease_s: float) -> Job | None:
+    """The render job to do next, marked running: needed work before speculative
+    branches; then sessions already under way before those not shown a query yet; then
+    the query closest to its participant (lead = its seq minus the session's answered
+    count; 0: they are waiting for it now), then the oldest.
+
+    One worker's 0.1-0.3 s clip is the unit of delay: a participant who has answered
+    and waits never queues behind work for someone who is still watching a clip."""
+    from server.services.rendering import is_speculative_key, job_lead
+
+    now = utcnow()
+    stale = now - timedelta(seconds=lease_s)
+    if db.get_bind().dialect.name == "sqlite":
+        stale = stale.replace(tzinfo=None)  # SQLite stores naive UTC datetimes
+    rows = db.execute(
+        select(Job, StudySession.answered)
+        .join(StudySession, StudySession.id == Job.session_id)
+        .where(
+            Job.kind == "render",
+            or_(Job.status == "queued", and_(Job.status == "running", Job.claimed_at < stale)),
+        )
+        .order_by(Job.id)
+        .limit(CLAIM_WINDOW)
+        .with_for_update(skip_locked=True, of=Job)
+    ).all()
+    if not rows:
+        return None
+    pref_ids = [j.dedupe_key.split(":")[1] for j, _ in rows if j.dedupe_key.startswith("pref:")]
+    pref_seq: dict[str, int] = {}
+    if pref_ids:
+        pref_seq = {
+            qid: seq
+            for qid, seq in db.execute(select(Query.id, Query.seq).where(Query.id.in_(pref_ids)))
+        }
+
+    # Sessions that have not been shown a query yet wait behind those that have, for at
+    # most NEWCOMER_HOLD_S after joining: after a burst of joins the first participants
+    # get going while later ones wait a little longer for their first query, instead of
+    # every joined participant's next query coming late.
+    fresh = {j.session_id for j, answered in rows if int(answered) == 0}
+    if fresh:
+        since = now - timedelta(seconds=NEWCOMER_HOLD_S)
+        if db.get_bind().dialect.name == "sqlite":
+            since = since.replace(tzinfo=None)
+        fresh = set(
+            db.scalars(
+                select(StudySession.id).where(
+                    StudySession.id.in_(fresh), StudySession.created_at > since
+                )
+            )
+        )
+    if fresh:
+        fresh -= set(
+            db.scalars(
+                select(Query.session_id)
+                .where(Query.session_id.in_(fresh), Query.status.in_(("ready", "answered")))
+                .distinct()
+            )
+        )
+
+    def rank(row: Any) -> tuple[bool, bool, int, int]:
+        job, answered = row
+        lead = job_lead(job.dedupe_key, int(answered), pref_seq)
+        return (
+            is_speculative_key(job.dedupe_key),
+            job.session_id in fresh,
+            1 << 30 if lead is None else lead,
+            job.id,
+        )
+
+    job: Job = min(rows, key=rank)[0]
+    job.status = "running"
+    job.claimed_by = worker_id
+    job.claimed_at = now
+    job.attempts += 1
+    db.flush()
+    return job
+
+
+class _Peek:
+    """A cheap 'is there a queued job?' for an idle worker on SQLite: a plain read on
+    its own connection (WAL readers take no lock), where a claim is a BEGIN IMMEDIATE
+    write transaction that queues behind every writer. None on other databases."""
+
+    def __init__(self, settings: Settings, kind: str) -> None:
+        self.kind = kind
+        self._conn: sqlite3.Connection | None = None
+        prefix = "sqlite:///"
+        url = settings.database_url
+        if url.startswith(prefix) and url[len(prefix) :] not in ("", ":memory:"):
+            self._path = url[len(prefix) :]
+        else:
+            self._path = ""
+
+    @property
+    def usable(self) -> bool:
+        return bool(self._path)
+
+    def queued(self) -> bool:
+        try:
+            if self._conn is None:
+                self._conn = sqlite3.connect(
+                    self._path, timeout=1.0, isolation_level=None, check_same_thread=False
+                )
+            row = self._conn.execute(
+                "SELECT 1 FROM jobs WHERE kind = ? AND status = 'queued' LIMIT 1", (self.kind,)
+            ).fetchone()
+        except sqlite3.Error:
+            return True  # let the real claim find out
+        return row is not None
 
 
 class Worker:
@@ -37,6 +160,7 @@ class Worker:
         self.stop = threading.Event()
         self.processed = 0
         self._ctx: Any = None
+        self._push: dict[str, bool] = {}
 
     # -- per-kind setup -----------------------------------------------------------------
     def _setup(self) -> None:
@@ -54,11 +178,10 @@ class Worker:
 
         self._controller_for = controller_for
         if self.kind == "render":
-            from core.render.renderer import ClipRenderer
-            from server.services.sim import FeedbackSimulator
+            from server.services.sim import FeedbackSimulator, server_renderer
 
             s = self.settings
-            self._renderer = ClipRenderer(s.clip_root, s.render_width, s.render_height)
+            self._renderer = server_renderer(s.clip_root, s.render_width, s.render_height)
             self._feedback = FeedbackSimulator(self._renderer, controller_for("wipe"))
             self._preference = PreferenceSimulator(self._renderer, controller_for)
         elif self.kind == "sysid":
@@ -112,7 +235,7 @@ class Worker:
         from server.services.rendering import render_feedback, render_preference
 
         with transaction(self.factory) as db:
-            job = jobs.claim(db, "render", self.worker_id, self.settings.job_lease_s)
+            job = claim_render(db, self.worker_id, self.settings.job_lease_s)
             if job is None:
                 return False
             db.expunge(job)
@@ -140,9 +263,16 @@ class Worker:
         return True
 
     def _is_push(self, job: Job) -> bool:
-        with transaction(self.factory) as db:
-            s = db.get(StudySession, job.session_id)
-            return s is not None and s.study.task == "push"
+        """A session's task never changes: asked once per session, not once per clip."""
+        hit = self._push.get(job.session_id)
+        if hit is None:
+            with transaction(self.factory) as db:
+                s = db.get(StudySession, job.session_id)
+                hit = s is not None and s.study.task == "push"
+            if len(self._push) > 4096:
+                self._push.clear()
+            self._push[job.session_id] = hit
+        return hit
 
     def _fail(self, job_id: int, error: str) -> None:
         log.error("%s job %s failed:\n%s", self.kind, job_id, error)
@@ -156,7 +286,14 @@ class Worker:
         self._setup()
         if self.kind == "render":  # pay the cold start (GL context, envs, encoder) now
             self._preference.warm_up()
+        peek = _Peek(self.settings, self.kind)
+        last_claim = 0.0
         while not self.stop.is_set():
+            now = time.monotonic()
+            if peek.usable and now - last_claim < FULL_CLAIM_EVERY_S and not peek.queued():
+                self.stop.wait(self.settings.worker_poll_s)
+                continue
+            last_claim = now
             try:
                 busy = self.run_once()
             except Exception:

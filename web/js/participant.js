@@ -35,11 +35,13 @@ async function join() {
   return session;
 }
 
-/** GET the next query, waiting out "rendering" and outages. */
+/** GET the next query, waiting out "rendering" and outages. The server holds the
+ * request until the query is ready (long-poll, up to `wait_s`), so it shows the moment
+ * rendering ends; "rendering" comes back only when that time ran out. */
 async function nextQuery(token, views) {
   for (;;) {
     try {
-      const { data } = await request("GET", "/session/next", { token });
+      const { data } = await request("GET", "/session/next?wait_s=5", { token });
       offline(false);
       if (data.status === "rendering") {
         views.waiting(true);
