@@ -44,13 +44,14 @@ class SysidDataConfig:
 
 FULL = {
     "wipe": (ImitationConfig(expert_episodes=150, dagger_episodes=50, epochs=40), 300),
-    # Push: 5 DAgger rounds with less of P executed (0.3, halving), and the end of the
-    # stroke (touching the cube in the end zone, where x_0 must stop) weighted ×3.
+    # Push: 5 DAgger rounds of 100 learner episodes with less of P executed (0.3,
+    # halving), and the end of the stroke (touching the cube in the end zone, where x_0
+    # must stop) weighted ×3. 60 episodes per round left one seed of three at 0.90.
     "push": (
         ImitationConfig(
             expert_episodes=150,
             dagger_rounds=5,
-            dagger_episodes=60,
+            dagger_episodes=100,
             expert_mix=0.3,
             epochs=30,
             end_weight=3.0,
@@ -60,6 +61,9 @@ FULL = {
 }
 QUICK = ImitationConfig(expert_episodes=20, dagger_rounds=1, dagger_episodes=10, epochs=10)
 SI_FULL = PretrainConfig(epochs=40, batch_size=256)
+POLICY_HELDOUT = {"full": 100, "quick": 10}
+"""Held-out resets for the π_actual check. 100, not 40: at a true rate of ~0.95 on P's
+~37 successes of 40 resets, one seed's figure swings by ±0.04 (one episode is 0.027)."""
 SI_QUICK = PretrainConfig(epochs=10, batch_size=256)
 
 
@@ -128,7 +132,9 @@ def pretrain_task(
     result = train_policy(t, icfg, progress=progress)
     controller = PolicyController(t, result.net)
     controller.save(checkpoint_path(t, "policy", out))
-    policy_metrics = evaluate_policy(t, controller, 10 if quick else 40, seed=10_000 + seed)
+    policy_metrics = evaluate_policy(
+        t, controller, POLICY_HELDOUT["quick" if quick else "full"], seed=10_000 + seed
+    )
     policy_time = time.perf_counter() - start
 
     c = candidates_for(t)

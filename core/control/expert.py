@@ -36,13 +36,23 @@ class ExpertConfig:
     push_stiffness: float = 40.0
     """Push: the admittance stiffness in xy (N/m), for the expert's lag compensation.
     Soft, so that the lag μ·m·g/K (~10 cm per kg) makes a wrong believed mass visible."""
-    push_friction: float = 0.3
-    push_friction_per_kg: float = 0.2
+    push_friction: float = 0.41
+    push_friction_drop: float = 0.1
     """Push: the lag compensation assumes an effective friction coefficient
-    push_friction + push_friction_per_kg · m, calibrated so that P with the true mass
-    stops the cube on the target (median along-push error within ~3 mm for 0.1-1 kg).
-    The nominal μ is CUBE_FRICTION, but the cube comes to rest with the pusher still
-    pressing below the sliding friction, and heavier cubes stop earlier."""
+    μ(m) = push_friction - push_friction_drop · (1 - m / 1 kg)², calibrated so that P
+    with the true mass stops the cube on the target (median along-push error within
+    ~2 mm for 0.1-1 kg, 16 layouts each). The nominal μ is CUBE_FRICTION, but the cube
+    comes to rest with the pusher still pressing below the sliding friction; light
+    cubes stop relatively earlier, and above ~0.7 kg the effective μ saturates."""
+
+    def effective_friction(self, cube_mass: float) -> float:
+        """μ(m) of the lag compensation μ(m)·m·g/K (see `push_friction`)."""
+        return self.push_friction - self.push_friction_drop * (1.0 - cube_mass) ** 2
+
+    steer_gain: float = 12.0
+    """Push: gain (1/s) of the sideways correction back onto the cube-target line."""
+    steer_max: float = 0.1
+    """Push: the sideways correction's speed limit (m/s)."""
     push_end_zone: float = 0.03
     """Push: once the target is this close ahead of the cube, the stroke follows the
     tool → cube line (which does not flip if the cube passes the target) and x_0 stops
@@ -108,7 +118,7 @@ def push_expert_velocity(
         lateral < 0.012 or (touching and lateral < CUBE_SIZE / 2 - 0.005)
     )
     lowered = tool_pos[2] < low + 0.015
-    mu = cfg.push_friction + cfg.push_friction_per_kg * cube_mass
+    mu = cfg.effective_friction(cube_mass)
     lag = mu * cube_mass * GRAVITY / cfg.push_stiffness
     # Where x_0 ends a stroke, along the push line past the target: the tool lags it by
     # the true μ·m·g/K, so the cube stops at target + (believed - true lag).
@@ -133,7 +143,9 @@ def push_expert_velocity(
         final = target_xy + u * stroke_end
         v = _toward(x0, np.array([final[0], final[1], low]), cfg)
         # Steer back onto the cube-target line through the cube's centre.
-        v[:2] -= normal * float(np.clip(cfg.approach_gain * signed_lateral, -0.05, 0.05))
+        v[:2] -= normal * float(
+            np.clip(cfg.steer_gain * signed_lateral, -cfg.steer_max, cfg.steer_max)
+        )
         speed = float(np.linalg.norm(v))
         return v if speed <= cfg.max_speed else v * (cfg.max_speed / speed)
     near_behind = float(np.linalg.norm(tool_pos[:2] - behind)) < 0.01

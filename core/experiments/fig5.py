@@ -89,6 +89,7 @@ def run(out: Path, quick: bool, seed: int) -> dict[str, Any]:
         "num_shown": cfg.num_shown,
         "p": cfg.p,
         "lr": cfg.lr,
+        "max_grad_norm": cfg.max_grad_norm,
         "loss": cfg.loss,
         "sampling": cfg.sampling,
         "models": sources,

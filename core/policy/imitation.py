@@ -59,6 +59,8 @@ class ImitationConfig:
     """Adam learning rate."""
     hidden: tuple[int, ...] = (256, 256)
     """Hidden widths of the policy MLP."""
+    members: int = 1
+    """Ensemble size: independently initialised MLPs whose outputs are averaged."""
     end_weight: float = 1.0
     """Loss weight of samples at the end of a stroke (Push: touching the cube in the end
     zone), where stopping x_0 at the right point decides where the cube ends."""
@@ -76,6 +78,8 @@ class ImitationConfig:
                 f"expert_mix and mismatch_prob must be in [0, 1], got "
                 f"{self.expert_mix}, {self.mismatch_prob}"
             )
+        if self.members < 1:
+            raise ValueError(f"members must be >= 1, got {self.members}")
         if not self.end_weight > 0:
             raise ValueError(f"end_weight must be > 0, got {self.end_weight}")
         if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0:
@@ -175,7 +179,8 @@ def fit_policy(
         total = 0.0
         for start in range(0, x.shape[0], cfg.batch_size):
             idx = order[start : start + cfg.batch_size]
-            err = ((net(x[idx]) - y[idx]) ** 2).mean(dim=1)
+            # Each member regresses P's action on its own: its loss has no other member in it.
+            err = ((net.member_outputs(x[idx]) - y[idx]) ** 2).mean(dim=2).mean(dim=0)
             loss = (w[idx] * err).mean()
             opt.zero_grad()
             loss.backward()
@@ -210,7 +215,7 @@ def train_policy(task: str, cfg: ImitationConfig, progress: bool = False) -> Imi
         if cond == phi:
             successes.append(ok)
     probe = policy_features(t, env.reset(seed=0)[0], 0.5)
-    net = PolicyNet(probe.shape[0], cfg.hidden)
+    net = PolicyNet(probe.shape[0], cfg.hidden, cfg.members)
     losses = [fit_policy(net, buffer, cfg, gen, cfg.epochs)]
     for k in range(cfg.dagger_rounds):
         learner = NumpyMLP(net)

@@ -96,7 +96,7 @@ def _relative(task: str, o: FloatArray, phi: float) -> FloatArray:
     # The stroke's end: P leads x_0 by the believed lag μ(m)·m·g/K and stops it at
     # target + (lag - contact offset) along the push line, then holds. Where x_0 is
     # relative to that point decides "keep pushing" vs "stop": give it explicitly.
-    mu = _PUSH.push_friction + _PUSH.push_friction_per_kg * phi
+    mu = _PUSH.effective_friction(phi)
     lag = mu * phi * GRAVITY / _PUSH.push_stiffness
     stroke_end = lag - _CONTACT_OFFSET
     rel_tc = cube[:2] - tool[:2]

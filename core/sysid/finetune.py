@@ -47,6 +47,12 @@ class FinetuneConfig:
     """SGD step size of one preference update (plain SGD: no optimiser state to store)."""
     loss: FinetuneLoss = "soft"
     """'soft' (Eq 2/3) or 'ce' (the standard cross-entropy ablation)."""
+    max_grad_norm: float | None = 1.0
+    """Bound on the L2 norm of one update's gradient (None: plain SGD). Eq 2/3's
+    rejected-candidate term has gradient p / D(φ_rej) in D, so rejecting a candidate
+    SI already finds improbable gives one answer an outsized step; on push sessions
+    such a step saturated the tanh trunk and froze the belief on a wrong mass for the
+    rest of the session. Clipping keeps each answer's step bounded (docs/learning.md)."""
     sampling: Sampling = "uniform"
     """'uniform': φ_i drawn uniformly from Φ (Alg 2); 'belief': from the current SI belief."""
     wipe_clip_ticks: int = 40
@@ -63,6 +69,8 @@ class FinetuneConfig:
             raise ValueError(f"encourage percentage p must be in [0, 1], got {self.p}")
         if not self.lr > 0.0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.max_grad_norm is not None and not self.max_grad_norm > 0.0:
+            raise ValueError(f"max_grad_norm must be > 0 or None, got {self.max_grad_norm}")
         if self.loss not in ("soft", "ce"):
             raise ValueError(f"loss must be 'soft' or 'ce', got {self.loss!r}")
         if self.sampling not in ("uniform", "belief"):
@@ -89,6 +97,7 @@ def apply_preference(
     p: float = 0.25,
     lr: float = 0.05,
     optimizer: torch.optim.Optimizer | None = None,
+    max_grad_norm: float | None = None,
 ) -> float | None:
     """One Alg 2 update of `model` from one answered query; the server's entry point.
 
@@ -119,7 +128,9 @@ def apply_preference(
             f"(candidates {list(shown)})"
         )
     opt = optimizer if optimizer is not None else finetune_optimizer(model, lr)
-    return finetune_step(model, opt, slices, [int(i) for i in shown], answer.choice, loss, p)
+    return finetune_step(
+        model, opt, slices, [int(i) for i in shown], answer.choice, loss, p, max_grad_norm
+    )
 
 
 def apply_preferred_candidate(
@@ -296,6 +307,7 @@ class PreferenceSession:
             loss=self.cfg.loss,
             p=self.cfg.p,
             optimizer=self._optimizer,
+            max_grad_norm=self.cfg.max_grad_norm,
         )
         record = StepRecord(shown, outcomes, answer, loss, self.estimate())
         self.history.append(record)

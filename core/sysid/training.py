@@ -145,6 +145,7 @@ def finetune_step(
     chosen: int,
     loss: FinetuneLoss = "soft",
     p: float = 0.25,
+    max_grad_norm: float | None = None,
 ) -> float:
     """Alg 2, line 5: one gradient step on one answered preference.
 
@@ -152,6 +153,8 @@ def finetune_step(
     (1, K) is the belief D the preference corrects. `shown` are the candidate
     indices of the clips shown, `chosen` the position in `shown` the person picked.
     Ties and "can't tell" carry no preference: callers skip the update.
+    `max_grad_norm` (optional) rescales the gradient to at most that L2 norm before
+    the step, so that one answer moves SI by a bounded amount (see FinetuneConfig).
     """
     if loss not in ("soft", "ce"):
         raise ValueError(f"loss must be 'soft' or 'ce', got {loss!r}")
@@ -172,6 +175,10 @@ def finetune_step(
         value = nway_preference_loss(dist, shown_t, chosen_t, p)
     optimizer.zero_grad()
     value.backward()
+    if max_grad_norm is not None:
+        if not max_grad_norm > 0.0:
+            raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}")
+        torch.nn.utils.clip_grad_norm_(model.parameters(), max_grad_norm)
     optimizer.step()
     model.eval()
     return float(value.detach())

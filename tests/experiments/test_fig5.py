@@ -27,8 +27,8 @@ def test_fig5_quick_writes_outputs_and_claims_direction(tmp_path: Path) -> None:
     push = summary["push"]
     start = push["0.0"]["mean_error"][0]
     finals = [push[level]["mean_error"][-1] for level in levels]
-    assert finals[0] <= 0.5 * start  # perfect preferences halve the error (0.388 -> 0.170 kg)
+    assert finals[0] <= 0.5 * start  # perfect preferences halve the error (0.373 -> 0.181 kg)
     assert finals[-1] > start
-    # Quick push finals are 0.17, 0.33, 0.57, 0.59, 0.67 kg over 4 sessions: 0.5 vs 0.75
-    # is within one std (~0.15), so only every other level is asserted in order.
+    # Quick push finals are 0.18, 0.24, 0.46, 0.47, 0.57 kg over 4 sessions: 0.5 vs 0.75
+    # is within one std (~0.2), so only every other level is asserted in order.
     assert finals[0] < finals[2] < finals[4]

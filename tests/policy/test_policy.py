@@ -21,6 +21,27 @@ def test_numpy_forward_matches_torch() -> None:
     assert np.allclose(NumpyMLP(net)(x), expected, atol=1e-5)
 
 
+def test_ensemble_averages_its_members_and_round_trips() -> None:
+    torch.manual_seed(0)
+    net = PolicyNet(7, (16, 16), members=3)
+    net.fit_normaliser(torch.randn(50, 7) * 3 + 1)
+    x = torch.randn(4, 7)
+    outs = net.member_outputs(x)
+    assert outs.shape == (3, 4, 3)
+    assert not torch.allclose(outs[0], outs[1])  # independently initialised
+    assert torch.allclose(net(x), outs.mean(dim=0))
+    xi = x[0].double().numpy()
+    assert np.allclose(NumpyMLP(net)(xi), net(x[:1])[0].detach().numpy(), atol=1e-5)
+    loaded = PolicyNet.from_checkpoint(net.to_checkpoint())
+    assert loaded.members == 3 and torch.allclose(loaded(x), net(x))
+    # A single-network checkpoint (no "members" in its config) still loads.
+    single = PolicyNet(7, (16, 16)).to_checkpoint()
+    del single["config"]["members"]
+    assert PolicyNet.from_checkpoint(single).members == 1
+    with pytest.raises(ValueError, match="members"):
+        PolicyNet(7, (16,), members=0)
+
+
 def test_bad_shapes_raise_with_the_shapes() -> None:
     with pytest.raises(ValueError, match=r"\(5,\)"):
         policy_features("wipe", np.zeros(5), 0.8)
@@ -67,3 +88,13 @@ def test_pretrained_checkpoint_meets_the_bar_if_present() -> None:
     stats = evaluate_policy("wipe", controller, episodes=10, seed=777)
     assert stats["policy_success_given_expert"] >= 0.9
     assert stats["in_band_of_contact"] >= 0.8
+
+
+@pytest.mark.slow
+def test_pretrained_push_checkpoint_meets_the_bar_if_present() -> None:
+    try:
+        controller = load_controller("push")
+    except FileNotFoundError:
+        pytest.skip("no pretrained push policy in models/")
+    stats = evaluate_policy("push", controller, episodes=20, seed=777)
+    assert stats["policy_success_given_expert"] >= 0.9

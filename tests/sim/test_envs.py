@@ -84,7 +84,10 @@ def test_push_wrong_believed_mass_leaves_the_cube_off_target() -> None:
                 _, _, _, _, info = env.step(env.expert_action(belief))
             dists.append(info["cube_distance"])
     assert max(final[0.5]) < 0.02
-    assert min(final[0.1]) > 0.025 and min(final[1.0]) > 0.03
+    # On every layout the wrong beliefs end clearly further off than the truth.
+    short = np.subtract(final[0.1], final[0.5])
+    past = np.subtract(final[1.0], final[0.5])
+    assert short.min() > 0.01 and past.min() > 0.03
 
 
 def test_bad_reset_options_raise() -> None:

@@ -103,3 +103,26 @@ def test_session_with_a_perfect_teacher_improves_a_wrong_belief() -> None:
         session.step(ScriptedPreferenceTeacher(0.0), rng)
     assert abs(session.estimate() - 0.84) < first
     assert len(session.history) == 10
+
+
+def test_max_grad_norm_bounds_one_answers_step() -> None:
+    """Rejecting a candidate SI finds improbable has an Eq 2 gradient ∝ p / D: clipped,
+    one answer moves the weights by at most lr · max_grad_norm."""
+    lr, bound = 0.5, 0.01
+
+    def step(max_grad_norm: float | None) -> float:
+        m = model()
+        before = torch.cat([p.detach().flatten().clone() for p in m.parameters()])
+        apply_preference(
+            m, X, [1, 3], PreferenceAnswer.choose(1), lr=lr, max_grad_norm=max_grad_norm
+        )
+        after = torch.cat([p.detach().flatten() for p in m.parameters()])
+        return float((after - before).norm())
+
+    free, clipped = step(None), step(bound)
+    assert free > lr * bound * 1.5  # the bound is active on this input
+    assert clipped == pytest.approx(lr * bound, rel=1e-3)
+    with pytest.raises(ValueError, match=r"max_grad_norm.*-1"):
+        FinetuneConfig(max_grad_norm=-1.0)
+    with pytest.raises(ValueError, match=r"max_grad_norm.*0\.0"):
+        apply_preference(model(), X, [1, 3], PreferenceAnswer.choose(1), max_grad_norm=0.0)
