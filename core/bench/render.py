@@ -1,16 +1,94 @@
-"""Render benchmark: frames/s, 3 s clip time (sim + render + H.264) at 320x240 and 640x480."""
+"""Render benchmark: frames/s, 3 s clip time (sim + render + H.264) at 320x240 and 640x480,
+and the CPU cost of one server clip (a preference clip and a feedback branch)."""
 
 from __future__ import annotations
 
 import argparse
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
 from typing import Any
 
 from core.render import benchmark_render
 
+PREFERENCE_TICKS = 40
+"""A preference clip: 2 s of 20 Hz ticks (21 frames at the server's 10 fps)."""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats (median kept)")
+    parser.add_argument(
+        "--clip-repeats",
+        type=int,
+        default=10,
+        help="server clips timed for clip_cpu_ms (median kept); 0 skips it",
+    )
+
+
+def _cpu_ms(fn: Callable[[int], object], repeats: int) -> dict[str, float]:
+    """Median and min process CPU time (all threads) of fn(i) over `repeats` calls, in ms."""
+    times = []
+    for i in range(repeats):
+        t = time.process_time()
+        fn(i)
+        times.append(1e3 * (time.process_time() - t))
+    return {"median": statistics.median(times), "min": min(times)}
+
+
+def clip_cpu_ms(repeats: int = 10, width: int = 320, height: int = 240) -> dict[str, Any]:
+    """CPU ms of what a render worker does per clip, warm (envs, GL context, encoder open):
+    `PreferenceSimulator.rollout` of a wipe clip and `FeedbackSimulator.render_branch` of
+    a move that slides one cell, both with the server's renderer and π_actual (or the
+    expert where no checkpoint loads)."""
+    if repeats < 1:
+        raise ValueError(f"repeats={repeats} must be >= 1")
+    import torch
+
+    from server.services.sim import (
+        FeedbackGrid,
+        FeedbackSimulator,
+        PreferenceSimulator,
+        load_controller,
+        server_renderer,
+    )
+
+    torch.set_num_threads(1)  # as the workers run
+    controllers: dict[str, Any] = {}
+
+    def controller_for(task: str) -> Any:
+        if task not in controllers:
+            controllers[task] = load_controller(task, None)
+        return controllers[task][0]
+
+    with (
+        tempfile.TemporaryDirectory(prefix="coachlab-clip-bench-") as tmp,
+        server_renderer(tmp, width, height) as renderer,
+    ):
+        pref = PreferenceSimulator(renderer, controller_for)
+        pref.warm_up(("wipe",))
+        feedback = FeedbackSimulator(renderer, controller_for("wipe"))
+        grid = FeedbackGrid(3, 3, 9)
+        state = feedback.initial_state(grid, 0)
+        moves = (0, 2)  # from the corner start cell these slide; 1 and 3 bump a wall
+        feedback.render_branch(grid, state, moves[0])
+        preference = _cpu_ms(
+            lambda i: pref.rollout("wipe", 0.81, 0.8, i % 3, PREFERENCE_TICKS, render=True),
+            repeats,
+        )
+        branch = _cpu_ms(
+            lambda i: feedback.render_branch(grid, state, moves[i % len(moves)]), repeats
+        )
+    return {
+        "size": [width, height],
+        "controller": controllers["wipe"][1],
+        "preference_clip_ms": preference,
+        "feedback_branch_ms": branch,
+    }
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    return benchmark_render(repeats=args.repeats)
+    result = benchmark_render(repeats=args.repeats)
+    if args.clip_repeats > 0:
+        result["clip_cpu_ms"] = clip_cpu_ms(args.clip_repeats)
+    return result

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import mujoco
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -52,6 +53,50 @@ class TickLog:
     """z contact force on the tool summed over its contacts (N)."""
 
 
+@numba.njit(cache=True)
+def _tool_contact_fz(
+    geom: NDArray[np.int32],
+    frame: FloatArray,
+    efc_address: NDArray[np.int32],
+    dim: NDArray[np.int32],
+    friction: FloatArray,
+    efc_force: FloatArray,
+    tool_geom: int,
+    elliptic: bool,
+) -> float:
+    """z of `Scene.tool_contact_force()` in one compiled call (the per-update log).
+
+    Decodes each tool contact's force as mj_contactForce does (frictionless, elliptic
+    or pyramidal cone), rotates it to the world frame and sums the z components.
+    """
+    total = 0.0
+    f = np.zeros(3)
+    for i in range(geom.shape[0]):
+        g1, g2 = geom[i, 0], geom[i, 1]
+        if g1 != tool_geom and g2 != tool_geom:
+            continue
+        f[0] = 0.0
+        f[1] = 0.0
+        f[2] = 0.0
+        adr, n = efc_address[i], dim[i]
+        if adr >= 0:
+            if n == 1:
+                f[0] = efc_force[adr]
+            elif elliptic:
+                for j in range(min(n, 3)):
+                    f[j] = efc_force[adr + j]
+            else:
+                for j in range(2 * (n - 1)):
+                    f[0] += efc_force[adr + j]
+                for j in range(min(n - 1, 2)):
+                    pos, neg = efc_force[adr + 2 * j], efc_force[adr + 2 * j + 1]
+                    f[j + 1] = (pos - neg) * friction[i, j]
+        # World z of frame.T @ f: the contact frame's rows are normal and tangents.
+        fz = frame[i, 2] * f[0] + frame[i, 5] * f[1] + frame[i, 8] * f[2]
+        total += fz if g2 == tool_geom else -fz
+    return total
+
+
 class ControlStack:
     """Runs the stack on a `Scene`; `tick(x0)` advances one policy period."""
 
@@ -81,6 +126,7 @@ class ControlStack:
         self.x0 = np.zeros(3)
         self.x_des = np.zeros(3)
         self.R_des = scene.home_tool_xmat.copy()
+        self._elliptic = int(m.opt.cone) == int(mujoco.mjtCone.mjCONE_ELLIPTIC)
         self._spd_update = self.spd.bind(
             self._M, self._c, self._q, self._qd, self.q_target, self._ctrl
         )
@@ -114,13 +160,38 @@ class ControlStack:
         m, d = self.scene.model, self.scene.data
         step1, step2, full_m = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_fullM
         M, spd_update, ctrl = self._M, self._spd_update, self._ctrl
+        if ctrl_log is None:
+            for _ in range(n):
+                step1(m, d)
+                full_m(m, d, M)
+                spd_update()
+                step2(m, d)
+            return
         for i in range(n):
             step1(m, d)
             full_m(m, d, M)
             spd_update()
-            if ctrl_log is not None:
-                ctrl_log[row + i] = ctrl
+            ctrl_log[row + i] = ctrl
             step2(m, d)
+
+    def tool_contact_fz(self) -> float:
+        """`scene.tool_contact_force()[2]` without the per-contact Python loop."""
+        d = self.scene.data
+        if d.ncon == 0:
+            return 0.0
+        con = d.contact
+        return float(
+            _tool_contact_fz(
+                con.geom,
+                con.frame,
+                con.efc_address,
+                con.dim,
+                con.friction,
+                d.efc_force,
+                self.scene.tool_geom,
+                self._elliptic,
+            )
+        )
 
     def tick(
         self, x0_next: FloatArray, log: bool = False, ctrl_log: FloatArray | None = None
@@ -148,7 +219,7 @@ class ControlStack:
                 self.ik.step_into(q_target, x_des, self.R_des, q_target)
             if fz is not None and contact_fz is not None:
                 fz[k] = f_ext[2]
-                contact_fz[k] = scene.tool_contact_force()[2]
+                contact_fz[k] = self.tool_contact_fz()
             self.physics_steps(cfg.decimation, ctrl_log, k * cfg.decimation)
         x0[:] = x0_next
         if fz is None or contact_fz is None:

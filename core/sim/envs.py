@@ -137,11 +137,14 @@ class _StackEnv(gym.Env[FloatArray, NDArray[np.float32]]):
 
     def _clip_x0(self, x0: FloatArray, z_lo: float, z_hi: float) -> FloatArray:
         margin = 0.05  # x_0 may stray a little past the goal region, not off the desk
+        # Scalar min/max: np.clip on three scalars costs more than the rest of a tick's
+        # bookkeeping; the result is the same (bounds are lo <= hi).
+        x, y, z = float(x0[0]), float(x0[1]), float(x0[2])
         return np.array(
             [
-                np.clip(x0[0], WORKSPACE_X[0] - margin, WORKSPACE_X[1] + margin),
-                np.clip(x0[1], WORKSPACE_Y[0] - margin, WORKSPACE_Y[1] + margin),
-                np.clip(x0[2], z_lo, z_hi),
+                min(max(x, WORKSPACE_X[0] - margin), WORKSPACE_X[1] + margin),
+                min(max(y, WORKSPACE_Y[0] - margin), WORKSPACE_Y[1] + margin),
+                min(max(z, z_lo), z_hi),
             ]
         )
 
@@ -224,13 +227,15 @@ class WipeEnv(_StackEnv):
     def _info(self, contact_fz: FloatArray) -> dict[str, Any]:
         in_contact = contact_fz >= CONTACT_MIN_FORCE
         in_band = in_contact & (contact_fz <= SAFE_MAX_FORCE)
+        n = contact_fz.shape[0]
+        distance = self.goal_distance()
         return {
             "contact_force": float(contact_fz.mean()),
             "max_contact_force": float(contact_fz.max()),
-            "contact_fraction": float(in_contact.mean()),
-            "in_band_fraction": float(in_band.mean()),
-            "goal_distance": self.goal_distance(),
-            "is_success": self.goal_distance() < WIPE_GOAL_TOLERANCE,
+            "contact_fraction": int(np.count_nonzero(in_contact)) / n,
+            "in_band_fraction": int(np.count_nonzero(in_band)) / n,
+            "goal_distance": distance,
+            "is_success": distance < WIPE_GOAL_TOLERANCE,
             "desk_height": self.scene.desk_height,
             "phi": self.scene.desk_height,
         }
