@@ -7,6 +7,7 @@ on the busy timeout instead. PostgreSQL uses row locks (FOR UPDATE SKIP LOCKED).
 
 from __future__ import annotations
 
+import asyncio
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -17,6 +18,19 @@ from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.settings import Settings
+
+
+class WriterBusy(RuntimeError):
+    """A transaction was begun on the event loop while another holds SQLite's writer
+    lock: nothing was done; the caller reruns its unit of work in a thread."""
+
+
+def _on_event_loop() -> bool:
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:
+        return False
+    return True
 
 
 def _sqlite_path(url: str) -> Path | None:
@@ -52,7 +66,14 @@ def make_engine(settings: Settings) -> Engine:
 
     @event.listens_for(engine, "begin")
     def _on_begin(conn: Any) -> None:
-        held = writer.acquire(timeout=30.0)  # past that, fall back on the busy handler
+        if _on_event_loop():
+            # A unit run inline on the loop (`server.deps.run_unit`) never waits here: the
+            # holder may be a transaction whose end is itself waiting for the loop.
+            if not writer.acquire(blocking=False):
+                raise WriterBusy("the store's writer lock is held; run this in a thread")
+            held = True
+        else:
+            held = writer.acquire(timeout=30.0)  # past that, fall back on the busy handler
         conn.info["coachlab_writer"] = held
         try:
             conn.exec_driver_sql("BEGIN IMMEDIATE")

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator
-from typing import Annotated
+from collections.abc import AsyncIterator, Callable
+from typing import Annotated, Concatenate, ParamSpec, TypeVar
 
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.concurrency import run_in_threadpool
@@ -11,11 +11,14 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.db import WriterBusy
 from server.models import Researcher, StudySession
 from server.security import hash_token, looks_like_token, token_matches
 from server.settings import Settings
 
 bearer = HTTPBearer(auto_error=False)
+P = ParamSpec("P")
+T = TypeVar("T")
 
 
 async def get_settings_dep(request: Request) -> Settings:  # no I/O: no threadpool hop
@@ -67,7 +70,25 @@ def get_researcher(db: SessionDep, creds: Credentials) -> Researcher:
     return r
 
 
-def get_participant(request: Request, db: SessionDep, creds: Credentials) -> StudySession:
+def participant_session(db: Session, token: str) -> StudySession:
+    """The one session `token` belongs to (401 otherwise)."""
+    # The probe-slice blob is deferred on the model, so this lookup never loads it.
+    s = db.scalar(select(StudySession).where(StudySession.token_hash == hash_token(token)))
+    if s is None or not token_matches(token, s.token_hash):
+        raise _unauthorized("participant session")
+    return s
+
+
+async def get_participant_token(creds: Credentials) -> str:
+    """A participant's bearer token, format-checked only (no I/O, no threadpool hop).
+
+    For routes that look the session up inside their own unit of work (`run_unit`)."""
+    if creds is None or not looks_like_token(creds.credentials):
+        raise _unauthorized("participant session")
+    return creds.credentials
+
+
+def get_participant(db: SessionDep, creds: Credentials) -> StudySession:
     """The one session this participant token belongs to.
 
     The lookup's transaction ends here, in the same worker thread: a transaction (and
@@ -77,14 +98,35 @@ def get_participant(request: Request, db: SessionDep, creds: Credentials) -> Stu
     """
     if creds is None or not looks_like_token(creds.credentials):
         raise _unauthorized("participant session")
-    token = creds.credentials
-    # The probe-slice blob is deferred on the model, so this lookup never loads it.
-    s = db.scalar(select(StudySession).where(StudySession.token_hash == hash_token(token)))
-    if s is None or not token_matches(token, s.token_hash):
-        raise _unauthorized("participant session")
+    s = participant_session(db, creds.credentials)
     db.commit()
     return s
 
 
+async def run_unit(
+    settings: Settings,
+    db: Session,
+    fn: Callable[Concatenate[Session, P], T],
+    *args: P.args,
+    **kw: P.kwargs,
+) -> T:
+    """Run `fn(db, ...)`, one short synchronous unit of DB work (one transaction: look
+    up, change, commit), for a route.
+
+    On SQLite it runs inline on the event loop: the store takes one writer at a time
+    anyway, and handing each unit to a threadpool thread cost more than the unit itself
+    (GIL hand-offs between the loop and the threads; docs/hardening.md, Load). If the
+    writer lock is taken, the unit's first statement raises `WriterBusy` before doing
+    anything and the unit runs in the threadpool instead, where waiting is harmless. On
+    PostgreSQL units always run, concurrently, in the threadpool."""
+    if settings.is_sqlite:
+        try:
+            return fn(db, *args, **kw)
+        except WriterBusy:
+            db.rollback()
+    return await run_in_threadpool(fn, db, *args, **kw)
+
+
 ResearcherDep = Annotated[Researcher, Depends(get_researcher)]
 ParticipantDep = Annotated[StudySession, Depends(get_participant)]
+ParticipantTokenDep = Annotated[str, Depends(get_participant_token)]

@@ -56,6 +56,12 @@ class StudyConfig(Strict):
     loss: Literal["soft", "ce"] = "soft"
     sampling: Literal["uniform", "belief"] = "belief"
     si_lr: float = Field(default=0.05, gt=0, le=10)
+    si_max_grad_norm: float | None = Field(
+        default=1.0,
+        gt=0,
+        description="Bound on one preference update's gradient norm (null: plain SGD), "
+        "as in the experiments (core.sysid.finetune.FinetuneConfig.max_grad_norm)",
+    )
     coach_alpha: float = Field(default=0.3, gt=0, le=100)
     coach_trace_decay: float = Field(default=0.0, ge=0, lt=1)
     clip_ticks: int | None = Field(

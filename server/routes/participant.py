@@ -6,10 +6,16 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Request, Response, status
 from fastapi import Query as QueryParam
-from fastapi.concurrency import run_in_threadpool
 from sqlalchemy.orm import Session
 
-from server.deps import ParticipantDep, SessionDep, SettingsDep
+from server.deps import (
+    ParticipantDep,
+    ParticipantTokenDep,
+    SessionDep,
+    SettingsDep,
+    participant_session,
+    run_unit,
+)
 from server.models import Study, StudySession
 from server.schemas import (
     AnswerCreate,
@@ -58,7 +64,7 @@ def get_progress(session: ParticipantDep) -> ProgressPublic:
 async def next_query(
     request: Request,
     db: SessionDep,
-    session: ParticipantDep,
+    token: ParticipantTokenDep,
     settings: SettingsDep,
     response: Response,
     wait_s: Annotated[
@@ -71,14 +77,14 @@ async def next_query(
         ),
     ] = 0.0,
 ) -> NextQueryPublic:
-    out = await run_in_threadpool(_next_committed, db, session, settings)
+    session, out = await run_unit(settings, db, _next_committed, token, settings)
     # No transaction is open while waiting: the wait holds no lock and no thread.
     if (
         out.status == "rendering"
         and wait_s > 0
         and await _waiter(request).wait(session.id, session.answered, wait_s)
     ):
-        out = await run_in_threadpool(_next_committed, db, session, settings)
+        _, out = await run_unit(settings, db, _next_committed, token, settings)
     if out.status == "rendering":
         response.status_code = status.HTTP_202_ACCEPTED
         response.headers["Retry-After"] = str(settings.retry_after_s)
@@ -86,10 +92,13 @@ async def next_query(
     return out
 
 
-def _next_committed(db: Session, session: StudySession, settings: Settings) -> NextQueryPublic:
+def _next_committed(
+    db: Session, token: str, settings: Settings
+) -> tuple[StudySession, NextQueryPublic]:
+    session = participant_session(db, token)
     out = participation.next_query(db, session, settings.retry_after_s)
     db.commit()
-    return out
+    return session, out
 
 
 def _waiter(request: Request) -> ReadyWaiter:
@@ -112,15 +121,25 @@ def _waiter(request: Request) -> ReadyWaiter:
     response_model=AnswerPublic,
     responses={**ERRORS, 200: {"model": AnswerPublic, "description": "replayed retry"}},
 )
-def post_answer(
-    body: AnswerCreate, db: SessionDep, session: ParticipantDep, response: Response
+async def post_answer(
+    body: AnswerCreate,
+    db: SessionDep,
+    token: ParticipantTokenDep,
+    settings: SettingsDep,
+    response: Response,
 ) -> AnswerPublic:
+    out = await run_unit(settings, db, _answer_committed, token, body)
+    if out.replayed:
+        response.status_code = status.HTTP_200_OK
+    return out
+
+
+def _answer_committed(db: Session, token: str, body: AnswerCreate) -> AnswerPublic:
+    session = participant_session(db, token)
     try:
         out = participation.answer(db, session, body)
     except participation.AnswerRejected as err:
         db.rollback()
         raise HTTPException(err.status, err.reason) from None
     db.commit()  # acknowledged only once committed
-    if out.replayed:
-        response.status_code = status.HTTP_200_OK
     return out

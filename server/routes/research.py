@@ -66,7 +66,9 @@ def session_plot(
 ) -> Response:
     """Coverage per episode (`coverage`) or SI estimate and error per step (`si`)."""
     s = _owned_session(db, researcher, session_id)
-    png = plots.session_plot_png(research.session_public(s), kind)
+    data = research.session_public(s)
+    db.commit()  # drawing takes a while: hold no transaction (SQLite: writer lock) for it
+    png = plots.session_plot_png(data, kind)
     return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
 
 

@@ -400,6 +400,7 @@ def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> 
         loss=cfg.loss,
         p=cfg.p,
         lr=cfg.si_lr,
+        max_grad_norm=cfg.si_max_grad_norm,
     )
     est, belief = _estimate(model, session)
     mv = _new_version(

@@ -121,62 +121,77 @@ def _iso(t: datetime | None) -> str | None:
 
 
 def export_rows(factory: sessionmaker[Session], study_id: str) -> Iterator[dict[str, Any]]:
-    """One dict per acknowledged answer, ordered by session and query position."""
+    """One dict per acknowledged answer, ordered by session and query position.
+
+    Read one session at a time in a short transaction that ends before its rows are
+    yielded: no transaction (on SQLite: no writer lock) stays open while the stream
+    waits on the network, so answers keep landing during a long export."""
+    for sid in _session_ids(factory, study_id):
+        with factory() as db:
+            rows = list(_session_rows(db, study_id, sid))
+            db.rollback()
+        yield from rows
+
+
+def _session_ids(factory: sessionmaker[Session], study_id: str) -> list[str]:
     with factory() as db:
-        sessions = db.scalars(
-            select(StudySession.id)
-            .where(StudySession.study_id == study_id)
-            .order_by(StudySession.created_at)
-        ).all()
-        for sid in sessions:
-            s = db.get(StudySession, sid)
-            assert s is not None
-            answers = db.execute(
-                select(Answer, Query)
-                .join(Query, Query.id == Answer.query_id)
-                .where(Answer.session_id == sid)
-                .order_by(Query.seq)
-            ).all()
-            versions = {
-                mv.id: mv
-                for mv in db.scalars(select(ModelVersion).where(ModelVersion.session_id == sid))
-            }
-            after_by_answer = {mv.answer_id: mv for mv in versions.values() if mv.answer_id}
-            for a, q in answers:
-                before = versions.get(a.model_version_before_id or -1)
-                after = after_by_answer.get(a.id)
-                row = q.payload.get("row", {})
-                yield {
-                    "study_id": study_id,
-                    "session_id": sid,
-                    "answer_id": a.id,
-                    "query_id": q.id,
-                    "query_seq": q.seq,
-                    "query_kind": q.kind,
-                    "answer_kind": a.kind,
-                    "feedback": a.feedback,
-                    "choice": a.choice,
-                    "clip_id": a.clip_id,
-                    "clips": [
-                        {"id": c.id, "sha256": c.sha256, "position": c.position} for c in q.clips
-                    ],
-                    "candidates": [c["candidate"] for c in q.truth.get("clips", [])] or None,
-                    "move": row.get("move_name"),
-                    "grid_state": row.get("state"),
-                    "planned_with_version": q.model_version_id,
-                    "model_version_before": before.number if before else None,
-                    "model_version_after": after.number if after else None,
-                    "model_version_after_id": after.id if after else None,
-                    "estimate_after": after.estimate if after else None,
-                    "true_phi": s.true_phi,
-                    "query_ready_at": _iso(q.ready_at),
-                    "shown_at": _iso(a.shown_at),
-                    "answered_at": _iso(a.answered_at),
-                    "received_at": _iso(a.received_at),
-                    "applied_at": _iso(a.applied_at),
-                    "render_s": q.render_s,
-                    "playback_position_s": a.playback_position_s,
-                }
+        ids = list(
+            db.scalars(
+                select(StudySession.id)
+                .where(StudySession.study_id == study_id)
+                .order_by(StudySession.created_at)
+            )
+        )
+        db.rollback()
+    return ids
+
+
+def _session_rows(db: Session, study_id: str, sid: str) -> Iterator[dict[str, Any]]:
+    s = db.get(StudySession, sid)
+    assert s is not None
+    answers = db.execute(
+        select(Answer, Query)
+        .join(Query, Query.id == Answer.query_id)
+        .where(Answer.session_id == sid)
+        .order_by(Query.seq)
+    ).all()
+    versions = {
+        mv.id: mv for mv in db.scalars(select(ModelVersion).where(ModelVersion.session_id == sid))
+    }
+    after_by_answer = {mv.answer_id: mv for mv in versions.values() if mv.answer_id}
+    for a, q in answers:
+        before = versions.get(a.model_version_before_id or -1)
+        after = after_by_answer.get(a.id)
+        row = q.payload.get("row", {})
+        yield {
+            "study_id": study_id,
+            "session_id": sid,
+            "answer_id": a.id,
+            "query_id": q.id,
+            "query_seq": q.seq,
+            "query_kind": q.kind,
+            "answer_kind": a.kind,
+            "feedback": a.feedback,
+            "choice": a.choice,
+            "clip_id": a.clip_id,
+            "clips": [{"id": c.id, "sha256": c.sha256, "position": c.position} for c in q.clips],
+            "candidates": [c["candidate"] for c in q.truth.get("clips", [])] or None,
+            "move": row.get("move_name"),
+            "grid_state": row.get("state"),
+            "planned_with_version": q.model_version_id,
+            "model_version_before": before.number if before else None,
+            "model_version_after": after.number if after else None,
+            "model_version_after_id": after.id if after else None,
+            "estimate_after": after.estimate if after else None,
+            "true_phi": s.true_phi,
+            "query_ready_at": _iso(q.ready_at),
+            "shown_at": _iso(a.shown_at),
+            "answered_at": _iso(a.answered_at),
+            "received_at": _iso(a.received_at),
+            "applied_at": _iso(a.applied_at),
+            "render_s": q.render_s,
+            "playback_position_s": a.playback_position_s,
+        }
 
 
 def export_jsonl(factory: sessionmaker[Session], study_id: str) -> Iterator[bytes]:
