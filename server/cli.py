@@ -44,6 +44,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     worker = sub.add_parser("worker", help="run one worker against the configured database")
     worker.add_argument("kind", choices=JOB_KINDS)
     worker.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
+    worker.add_argument("--parent-pid", type=int, default=None, help=argparse.SUPPRESS)
     worker.set_defaults(func=_worker)
 
     sim = sub.add_parser("simulate", help="simulated participants through the HTTP API")
@@ -160,6 +161,7 @@ def _serve(args: argparse.Namespace) -> int:
     elif args.render_workers > 0:
         workers = start_threads(settings, ("coach", "sysid"))
         cmd = [sys.executable, "-m", "core.cli", "worker", "render", "--exit-with-parent"]
+        cmd += ["--parent-pid", str(os.getpid())]
         procs = [subprocess.Popen(cmd) for _ in range(args.render_workers)]
     else:
         workers = start_threads(settings)
@@ -204,12 +206,15 @@ def _worker(args: argparse.Namespace) -> int:
         import signal
         import threading
 
-        parent = os.getppid()
+        # The pid comes from the parent itself: read here, after a slow start (imports),
+        # getppid() would already name init if the parent died meanwhile.
+        parent = args.parent_pid if args.parent_pid is not None else os.getppid()
 
         def watch() -> None:
-            while not w.stop.wait(1.0):
-                if os.getppid() != parent:
-                    w.stop.set()
+            while os.getppid() == parent:
+                if w.stop.wait(1.0):
+                    return
+            w.stop.set()
 
         threading.Thread(target=watch, daemon=True).start()
         signal.signal(signal.SIGTERM, lambda *_: w.stop.set())

@@ -36,6 +36,8 @@ CONTACT_MIN_FORCE = 1.0
 SAFE_MAX_FORCE = 60.0
 """Above this normal force the contact is unsafe (N)."""
 WIPE_GOAL_TOLERANCE = 0.015
+MIN_START_GOAL_DISTANCE = 3 * WIPE_GOAL_TOLERANCE
+"""Random Wipe goals are at least this far (m, xy) from the random start."""
 """Wipe goals count as reached within this xy distance of the tool tip (m)."""
 PUSH_SUCCESS_DISTANCE = 0.02
 """Push succeeds with the cube centre within this xy distance of the target (m)."""
@@ -211,7 +213,15 @@ class WipeEnv(_StackEnv):
         self.scene.reset_home()
         self.scene.set_desk_height(height)
         start = np.array(check_goal(opts["start"])) if "start" in opts else self._random_xy()
-        self.goal = np.array(check_goal(opts["goal"])) if "goal" in opts else self._random_xy()
+        if "goal" in opts:
+            self.goal = np.array(check_goal(opts["goal"]))
+        else:
+            # A goal drawn on top of the start would end the episode in its first ticks
+            # (no slices for system ID, nothing to watch): draw again. Rare (~2 % of
+            # draws), so other seeds' episodes are unchanged.
+            self.goal = self._random_xy()
+            while np.linalg.norm(self.goal - start) < MIN_START_GOAL_DISTANCE:
+                self.goal = self._random_xy()
         self.scene.set_goal_marker(self.goal)
         # Start just above the desk so the first ticks lower the sponge into contact.
         self.stack.settle_to(np.array([start[0], start[1], height + 0.005]))

@@ -8,7 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import core.sim  # noqa: F401  (registers the ids)
-from core.sim.envs import PushEnv, WipeEnv
+from core.sim.envs import WIPE_GOAL_TOLERANCE, PushEnv, WipeEnv
 
 
 @pytest.mark.parametrize("env_id", ["CoachLab/Wipe-v0", "CoachLab/Push-v0"])
@@ -106,4 +106,15 @@ def test_render_rgb_array_frames() -> None:
     frame = env.render()
     assert frame is not None and frame.shape == (120, 160, 3)
     assert frame.std() > 5  # an actual image, not a blank buffer
+    env.close()
+
+
+def test_random_wipe_goal_is_never_on_top_of_the_start() -> None:
+    # Seed 1826927885 drew a goal ~1 cm from the start: the episode ended at its second
+    # tick, and a session's system-ID probe got no slices at all.
+    env = WipeEnv()
+    for seed in [1826927885, *range(60)]:
+        env.reset(seed=seed, options={"desk_height": 0.84})
+        gap = float(np.linalg.norm(env.scene.tool_pos[:2] - env.goal))
+        assert gap > 2 * WIPE_GOAL_TOLERANCE, (seed, gap)
     env.close()
