@@ -62,9 +62,16 @@ def test_unit_runs_inline_when_free_and_in_a_thread_when_the_writer_is_held(
         t.join(10)
         return loop_thread, free, busy, int(release.is_set())
 
+    # A loop of its own in a thread of its own: the test process's main thread may
+    # already run one (Playwright's, in the browser tests of the same worker).
+    out: list[tuple[int, int, int, int]] = []
+    runner = threading.Thread(target=lambda: out.append(asyncio.run(main())))
     try:
-        loop_thread, free, busy, released = asyncio.run(main())
+        runner.start()
+        runner.join(30)
     finally:
         engine.dispose()
+    assert out, "the unit never completed"
+    loop_thread, free, busy, released = out[0]
     assert free == loop_thread  # writer free: no thread hop
     assert busy != loop_thread and released == 1  # writer held: ran in a thread, waited
