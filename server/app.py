@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, FastAPI, Request
+from fastapi import APIRouter, Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
@@ -13,6 +13,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db import make_engine, make_session_factory
+from server.deps import reject_undeclared_query
 from server.middleware import BodyLimit, SecurityHeaders
 from server.routes import clips, pages, participant, research, studies
 from server.schemas import ErrorPublic, HealthPublic
@@ -30,7 +31,10 @@ def create_app(
         version=VERSION,
         description="Teach a simulated UR5e with feedback (COACH) and preferences (SI).",
         responses={
-            400: {"model": ErrorPublic, "description": "unreadable body or Content-Length"},
+            400: {
+                "model": ErrorPublic,
+                "description": "unreadable body or Content-Length, or an unknown query parameter",
+            },
             413: {"model": ErrorPublic, "description": "request body over the size limit"},
         },
     )
@@ -64,7 +68,7 @@ def create_app(
             status_code=409,
         )
 
-    api = APIRouter(prefix="/api/v1")
+    api = APIRouter(prefix="/api/v1", dependencies=[Depends(reject_undeclared_query)])
     api.include_router(studies.router)
     api.include_router(participant.router)
     api.include_router(research.router)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import AsyncIterator, Callable
-from typing import Annotated, Concatenate, ParamSpec, TypeVar
+from typing import Annotated, Any, Concatenate, ParamSpec, TypeVar
 
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.concurrency import run_in_threadpool
@@ -19,6 +19,38 @@ from server.settings import Settings
 bearer = HTTPBearer(auto_error=False)
 P = ParamSpec("P")
 T = TypeVar("T")
+
+
+_DECLARED_QUERY: dict[int, frozenset[str]] = {}
+
+
+def _query_names(dependant: Any) -> frozenset[str]:
+    names = {p.alias for p in dependant.query_params}
+    for sub in dependant.dependencies:
+        names |= _query_names(sub)
+    return frozenset(names)
+
+
+async def reject_undeclared_query(request: Request) -> None:
+    """400 for a query parameter the route does not take: a typo (`?wait=5` for
+    `?wait_s=5`) is refused with the names it takes, not silently ignored."""
+    if not request.query_params:
+        return
+    route = request.scope.get("route")
+    dependant = getattr(route, "dependant", None)
+    if dependant is None:
+        return
+    declared = _DECLARED_QUERY.get(id(route))
+    if declared is None:
+        declared = _DECLARED_QUERY[id(route)] = _query_names(dependant)
+    unknown = sorted(set(request.query_params) - declared)
+    if unknown:
+        takes = ", ".join(sorted(declared)) or "none"
+        raise HTTPException(
+            status.HTTP_400_BAD_REQUEST,
+            f"unknown query parameter(s) {', '.join(map(repr, unknown))}; "
+            f"this route takes: {takes}",
+        )
 
 
 async def get_settings_dep(request: Request) -> Settings:  # no I/O: no threadpool hop
