@@ -33,7 +33,8 @@ def _on_event_loop() -> bool:
     return True
 
 
-def _sqlite_path(url: str) -> Path | None:
+def sqlite_path(url: str) -> Path | None:
+    """The database file of a `sqlite:///` URL (None for in-memory or other backends)."""
     prefix = "sqlite:///"
     if url.startswith(prefix) and url[len(prefix) :] not in ("", ":memory:"):
         return Path(url[len(prefix) :])
@@ -44,7 +45,7 @@ def make_engine(settings: Settings) -> Engine:
     url = settings.database_url
     if not settings.is_sqlite:
         return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
-    path = _sqlite_path(url)
+    path = sqlite_path(url)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
     engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30})

@@ -111,13 +111,17 @@ def participant_session(db: Session, token: str) -> StudySession:
     return s
 
 
+def _participant_token(creds: HTTPAuthorizationCredentials | None) -> str:
+    if creds is None or not looks_like_token(creds.credentials):
+        raise _unauthorized("participant session")
+    return creds.credentials
+
+
 async def get_participant_token(creds: Credentials) -> str:
     """A participant's bearer token, format-checked only (no I/O, no threadpool hop).
 
     For routes that look the session up inside their own unit of work (`run_unit`)."""
-    if creds is None or not looks_like_token(creds.credentials):
-        raise _unauthorized("participant session")
-    return creds.credentials
+    return _participant_token(creds)
 
 
 def get_participant(db: SessionDep, creds: Credentials) -> StudySession:
@@ -128,9 +132,7 @@ def get_participant(db: SessionDep, creds: Credentials) -> StudySession:
     to the route, where other requests would queue behind it. Write paths lock the
     session row again inside their own transaction (`participation.answer`).
     """
-    if creds is None or not looks_like_token(creds.credentials):
-        raise _unauthorized("participant session")
-    s = participant_session(db, creds.credentials)
+    s = participant_session(db, _participant_token(creds))
     db.commit()
     return s
 

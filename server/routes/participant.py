@@ -8,6 +8,7 @@ from fastapi import APIRouter, HTTPException, Request, Response, status
 from fastapi import Query as QueryParam
 from sqlalchemy.orm import Session
 
+from server.db import sqlite_path
 from server.deps import (
     ParticipantDep,
     ParticipantTokenDep,
@@ -105,11 +106,9 @@ def _waiter(request: Request) -> ReadyWaiter:
     waiter: ReadyWaiter | None = getattr(request.app.state, "ready_waiter", None)
     if waiter is None:
         settings: Settings = request.app.state.settings
-        url, prefix = settings.database_url, "sqlite:///"
-        path = url[len(prefix) :] if url.startswith(prefix) else ""
+        path = sqlite_path(settings.database_url)
         waiter = ReadyWaiter(
-            request.app.state.session_factory,
-            sqlite_path=path if path not in ("", ":memory:") else "",
+            request.app.state.session_factory, sqlite_path=str(path) if path else ""
         )
         request.app.state.ready_waiter = waiter
     return waiter

@@ -55,6 +55,11 @@ def claim(db: Session, kind: str, worker_id: str, lease_s: float) -> Job | None:
     job = db.scalar(stmt)
     if job is None:
         return None
+    return mark_claimed(db, job, worker_id, now)
+
+
+def mark_claimed(db: Session, job: Job, worker_id: str, now: datetime) -> Job:
+    """`job` is running under `worker_id` from `now` (one more attempt)."""
     job.status = "running"
     job.claimed_by = worker_id
     job.claimed_at = now

@@ -85,10 +85,6 @@ def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
     )
 
 
-def session_by_token(db: Session, token: str) -> StudySession | None:
-    return db.scalar(select(StudySession).where(StudySession.token_hash == hash_token(token)))
-
-
 def progress(session: StudySession) -> ProgressPublic:
     cfg = session_config(session)
     st = session.state or {}
@@ -122,8 +118,6 @@ def query_public(db: Session, q: Query) -> QueryPublic:
         )
         for c in q.clips
     ]
-    from server.models import ModelVersion
-
     mv = db.get(ModelVersion, q.model_version_id) if q.model_version_id else None
     out = QueryPublic(
         id=q.id,

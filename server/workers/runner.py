@@ -103,13 +103,7 @@ def claim_render(db: Session, worker_id: str, lease_s: float) -> Job | None:
             job.id,
         )
 
-    job: Job = min(rows, key=rank)[0]
-    job.status = "running"
-    job.claimed_by = worker_id
-    job.claimed_at = now
-    job.attempts += 1
-    db.flush()
-    return job
+    return jobs.mark_claimed(db, min(rows, key=rank)[0], worker_id, now)
 
 
 class _Peek:

@@ -159,6 +159,17 @@ class Cluster:
         if self.factory is not None:
             self.engine.dispose()
 
+    def __enter__(self) -> Cluster:
+        return self
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        """Print the processes' logs if the block failed; stop them either way."""
+        try:
+            if exc_type is not None:
+                print(self.logs())
+        finally:
+            self.stop()
+
     def logs(self) -> str:
         return "\n".join(f"--- {p.name}\n{p.log.read_text()[-3000:]}" for p in self.procs.values())
 

@@ -9,6 +9,7 @@ import uuid
 from collections import Counter
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from datetime import timedelta
 from typing import Any
 
@@ -25,6 +26,18 @@ from server.settings import Settings
 from server.workers import runner
 from server.workers.runner import Worker
 from tests.server.conftest import Workers, feedback_study
+
+
+@contextmanager
+def _listening(factory: sessionmaker[Session], **listeners: Any) -> Iterator[None]:
+    """Session events `name=fn` on `factory` for the block's duration."""
+    for name, fn in listeners.items():
+        event.listen(factory, name, fn)
+    try:
+        yield
+    finally:
+        for name, fn in listeners.items():
+            event.remove(factory, name, fn)
 
 
 def _count(factory: sessionmaker[Session], model: Any) -> int:
@@ -80,15 +93,8 @@ def test_acknowledged_only_after_commit(
             fail["before"] = False
             raise RuntimeError("disk full")  # the commit fails: nothing may be acknowledged
 
-    event.listen(factory, "before_flush", _mark)
-    event.listen(factory, "do_orm_execute", _mark_insert)
-    event.listen(factory, "before_commit", _boom)
-    try:
+    with _listening(factory, before_flush=_mark, do_orm_execute=_mark_insert, before_commit=_boom):
         r = lossy_client.post("/api/v1/session/answers", json=body, headers=me)
-    finally:
-        event.remove(factory, "before_commit", _boom)
-        event.remove(factory, "before_flush", _mark)
-        event.remove(factory, "do_orm_execute", _mark_insert)
     assert r.status_code == 500
     assert _count(factory, Answer) == 0
     with factory() as db:
@@ -102,13 +108,8 @@ def test_acknowledged_only_after_commit(
             lost["after"] = False
             raise RuntimeError("connection reset after commit")
 
-    event.listen(factory, "do_orm_execute", _mark_insert)
-    event.listen(factory, "after_commit", _drop)
-    try:
+    with _listening(factory, do_orm_execute=_mark_insert, after_commit=_drop):
         r = lossy_client.post("/api/v1/session/answers", json=body, headers=me)
-    finally:
-        event.remove(factory, "after_commit", _drop)
-        event.remove(factory, "do_orm_execute", _mark_insert)
     assert r.status_code == 500 and _count(factory, Answer) == 1
     first = lossy_client.post("/api/v1/session/answers", json=body, headers=me)
     again = lossy_client.post("/api/v1/session/answers", json=body, headers=me)

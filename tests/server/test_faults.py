@@ -43,7 +43,7 @@ def test_kill_9_under_load(tmp_path: Path, fault_db: str) -> None:
     rng = random.Random(int(os.environ.get("COACHLAB_FAULT_SEED", "7")))
     killed: Counter[str] = Counter()
     stop = threading.Event()
-    try:
+    with cluster:
         study = cluster.create_study(small_both_study("faults", BUDGET))
         # Participants keep starting sessions until the last kill: load throughout.
         people = Participants(cluster.urls, study, n=2 + KILLS // 6, seed=3, until=stop).start()
@@ -66,11 +66,6 @@ def test_kill_9_under_load(tmp_path: Path, fault_db: str) -> None:
         wait_applied(cluster.factory, timeout=180)
         phases["applied"] = time.monotonic() - t0
         counts = audit(cluster.factory, people.runs, BUDGET)
-    except BaseException:
-        print(cluster.logs())
-        raise
-    finally:
-        cluster.stop()
     print(f"faults on {fault_db.split(':')[0]}: kills {dict(killed)}; {counts}")
     print("phases (s):", {k: round(v, 1) for k, v in phases.items()})
     assert sum(killed.values()) == KILLS and set(killed) == set(VICTIMS)

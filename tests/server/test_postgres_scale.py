@@ -21,19 +21,13 @@ def pg_url(pg_server: PostgresServer) -> Iterator[str]:
 
 
 def test_two_servers_two_workers_each_on_one_postgres(tmp_path: Path, pg_url: str) -> None:
-    cluster = Cluster(tmp_path, pg_url, servers=2, workers=2).start()
-    try:
+    with Cluster(tmp_path, pg_url, servers=2, workers=2).start() as cluster:
         study = cluster.create_study(small_both_study("scale", BUDGET))
         people = Participants(cluster.urls, study, n=4, seed=1).start()
         people.join(timeout=240)
         assert cluster.factory is not None
         wait_applied(cluster.factory)
         counts = audit(cluster.factory, people.runs, BUDGET)
-    except BaseException:
-        print(cluster.logs())
-        raise
-    finally:
-        cluster.stop()
     print("postgres scale:", counts)
     assert counts["answers"] == 4 * BUDGET
     # Both workers of each kind took jobs (claims never collided: every update applied once).
