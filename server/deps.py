@@ -102,10 +102,13 @@ def get_researcher(db: SessionDep, creds: Credentials) -> Researcher:
     return r
 
 
-def participant_session(db: Session, token: str) -> StudySession:
-    """The one session `token` belongs to (401 otherwise)."""
+def participant_session(db: Session, token: str, for_update: bool = False) -> StudySession:
+    """The one session `token` belongs to (401 otherwise); `for_update` locks its row
+    for the rest of the transaction (FOR UPDATE on PostgreSQL; on SQLite every
+    transaction holds the store's writer lock already)."""
     # The probe-slice blob is deferred on the model, so this lookup never loads it.
-    s = db.scalar(select(StudySession).where(StudySession.token_hash == hash_token(token)))
+    stmt = select(StudySession).where(StudySession.token_hash == hash_token(token))
+    s = db.scalar(stmt.with_for_update() if for_update else stmt)
     if s is None or not token_matches(token, s.token_hash):
         raise _unauthorized("participant session")
     return s
@@ -129,8 +132,8 @@ def get_participant(db: SessionDep, creds: Credentials) -> StudySession:
 
     The lookup's transaction ends here, in the same worker thread: a transaction (and
     with it SQLite's writer lock) never stays open across the hop from this dependency
-    to the route, where other requests would queue behind it. Write paths lock the
-    session row again inside their own transaction (`participation.answer`).
+    to the route, where other requests would queue behind it. Write paths look the
+    session up, locked, inside their own transaction (the answer route).
     """
     s = participant_session(db, _participant_token(creds))
     db.commit()

@@ -134,7 +134,7 @@ async def post_answer(
 
 
 def _answer_committed(db: Session, token: str, body: AnswerCreate) -> AnswerPublic:
-    session = participant_session(db, token)
+    session = participant_session(db, token, for_update=True)
     try:
         out = participation.answer(db, session, body)
     except participation.AnswerRejected as err:

@@ -218,13 +218,12 @@ def _answer_public(
 def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPublic:
     """Store an answer and enqueue its update, or raise AnswerRejected (nothing written).
 
-    The answer path is the hottest write of a study, so it issues two reads (the query
-    with its model version's number; any answer already on this query or with this id)
-    and the writes go out in one flush at commit.
+    `session` must have been read, row-locked, in this transaction
+    (`participant_session(..., for_update=True)`), so the check-then-insert below cannot
+    race a retry. The answer path is the hottest write of a study, so it issues two
+    reads (the query with its model version's number; any answer already on this query
+    or with this id) and plain INSERT/UPDATE statements.
     """
-    # Lock the session's row (FOR UPDATE on PostgreSQL; SQLite's BEGIN IMMEDIATE holds the
-    # whole store) and re-read it, so the check-then-insert below cannot race a retry.
-    db.refresh(session, with_for_update=True)
     row = db.execute(
         select(Query, ModelVersion.number)
         .outerjoin(ModelVersion, ModelVersion.id == Query.model_version_id)
