@@ -1,4 +1,4 @@
-"""`coachlab serve`, `coachlab worker render|coach|sysid`, `coachlab simulate`, `bench api`."""
+"""`coachlab serve`, `worker render|coach|sysid`, `simulate` and `researcher add|list`."""
 
 from __future__ import annotations
 
@@ -11,6 +11,9 @@ import sys
 from pathlib import Path
 
 from server.services.jobs import JOB_KINDS
+
+CLI = (sys.executable, "-m", "coachlab.cli")
+"""How `coachlab serve` starts its pretraining and render worker subprocesses."""
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -69,32 +72,6 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     rlist = rsub.add_parser("list", help="list researchers (ids and names; tokens are hashed)")
     rlist.set_defaults(func=_researcher_list)
 
-    _register_bench(sub)
-
-
-def _register_bench(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add `bench api` to core's `bench` command (if core has not registered it already)."""
-    bench = sub.choices.get("bench")
-    if bench is None:
-        return
-    names = next((a for a in bench._actions if isinstance(a, argparse._SubParsersAction)), None)
-    if names is None or "api" in names.choices:
-        return
-    from server import bench_api
-
-    p = names.add_parser("api", help=(bench_api.__doc__ or "").splitlines()[0])
-    p.add_argument("--out", type=Path, required=True, help="JSON file to write")
-    bench_api.add_arguments(p)
-
-    def run(args: argparse.Namespace) -> int:
-        result = bench_api.run(args)
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result, indent=2) + "\n")
-        print(json.dumps({k: v for k, v in result.items() if not k.startswith("all_")}, indent=2))
-        return 0
-
-    p.set_defaults(func=run)
-
 
 def _pretrain_if_needed(settings: object, quick: bool = False) -> None:
     from core.policy.learned import checkpoint_path
@@ -108,17 +85,6 @@ def _pretrain_if_needed(settings: object, quick: bool = False) -> None:
     ]
     if not missing:
         return
-    from core.cli import build_parser
-
-    parser = build_parser()
-    choices = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    if "pretrain" not in choices.choices:
-        print(
-            f"no pretrained checkpoints for {missing} and no `coachlab pretrain` yet: "
-            "the arm runs the expert controller P (sessions record this)",
-            flush=True,
-        )
-        return
     for task in missing:
         kind = "quick" if quick else "full (~1-3 min)"
         print(
@@ -126,7 +92,7 @@ def _pretrain_if_needed(settings: object, quick: bool = False) -> None:
             " (progress follows) ...",
             flush=True,
         )
-        cmd = [sys.executable, "-m", "core.cli", "pretrain", "--task", task]
+        cmd = [*CLI, "pretrain", "--task", task]
         cmd += ["--quick"] if quick else []
         if settings.models_dir is not None:
             cmd += ["--models-dir", str(settings.models_dir)]
@@ -160,7 +126,7 @@ def _serve(args: argparse.Namespace) -> int:
         workers = []
     elif args.render_workers > 0:
         workers = start_threads(settings, ("coach", "sysid"))
-        cmd = [sys.executable, "-m", "core.cli", "worker", "render", "--exit-with-parent"]
+        cmd = [*CLI, "worker", "render", "--exit-with-parent"]
         cmd += ["--parent-pid", str(os.getpid())]
         procs = [subprocess.Popen(cmd) for _ in range(args.render_workers)]
     else:

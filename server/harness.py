@@ -94,7 +94,7 @@ def serve_subprocess(
             [
                 sys.executable,
                 "-m",
-                "core.cli",
+                "coachlab.cli",
                 "serve",
                 "--host",
                 "127.0.0.1",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from core.cli import main
+from coachlab.cli import main
 
 
 def test_unknown_figure_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from core.cli import main
+from coachlab.cli import main
 
 
 def test_bench_sim_writes_json(tmp_path: Path) -> None:

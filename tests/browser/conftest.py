@@ -68,7 +68,7 @@ class ServerProcess:
             [
                 sys.executable,
                 "-m",
-                "core.cli",
+                "coachlab.cli",
                 "serve",
                 "--host",
                 "127.0.0.1",

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from core.cli import main
+from coachlab.cli import main
 
 torch.set_num_threads(1)
 

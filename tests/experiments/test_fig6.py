@@ -6,7 +6,7 @@ import csv
 import json
 from pathlib import Path
 
-from core.cli import main
+from coachlab.cli import main
 
 
 def test_fig6_quick_claims(tmp_path: Path) -> None:

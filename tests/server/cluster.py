@@ -77,7 +77,7 @@ class Cluster:
             "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
             "PYTHONUNBUFFERED": "1",
         }
-        cli = [sys.executable, "-m", "core.cli"]
+        cli = [sys.executable, "-m", "coachlab.cli"]
         self.procs: dict[str, Proc] = {}
         for i in range(servers):
             port = free_port()

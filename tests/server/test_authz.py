@@ -402,7 +402,7 @@ def _researcher_add_cli_makes_a_working_scoped_token(
 ) -> None:
     import json
 
-    from core.cli import main
+    from coachlab.cli import main
 
     monkeypatch.setenv("COACHLAB_ENVIRONMENT", "test")
     monkeypatch.setenv("COACHLAB_DATABASE_URL", settings.database_url)

@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from core.cli import build_parser
+from coachlab.cli import build_parser
 from server import bench_run
 from server.simulate import Behaviour, SessionRun
 

@@ -23,7 +23,7 @@ def test_worker_whose_parent_died_during_its_start_exits(tmp_path: Path) -> None
         "COACHLAB_DATA_DIR": str(tmp_path / "data"),
         "COACHLAB_RESEARCHER_TOKEN": "t" * 32,
     }
-    cmd = [sys.executable, "-m", "core.cli", "worker", "coach", "--exit-with-parent"]
+    cmd = [sys.executable, "-m", "coachlab.cli", "worker", "coach", "--exit-with-parent"]
     worker = subprocess.Popen(
         [*cmd, "--parent-pid", str(gone.pid)],
         env=env,
