@@ -36,6 +36,8 @@ test-faults: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check . && $(BIN)/mypy
 
+# The benchmarks in bench/ (not installed: `coachlab bench` finds them next to core/ in
+# this checkout, which the editable install above points at).
 bench: $(STAMP)
 	mkdir -p results
 	$(BIN)/coachlab bench sim --out results/bench_sim.json

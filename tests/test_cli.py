@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from coachlab import bench_cli
 from coachlab.cli import main
 
 
@@ -18,3 +19,11 @@ def test_missing_out_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> Non
     with pytest.raises(SystemExit):
         main(["bench", "sim"])
     assert "--out" in capsys.readouterr().err
+
+
+def test_bench_outside_a_checkout_is_a_clear_error(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(bench_cli, "checkout_root", lambda: None)
+    assert main(["bench", "sim", "--out", "x.json"]) == 2
+    assert capsys.readouterr().err.strip() == bench_cli.NO_CHECKOUT

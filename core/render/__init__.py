@@ -6,7 +6,6 @@ content-addressed and atomically, into a clip directory; `render_feedback_step` 
 state with any low-level controller. Set MUJOCO_GL=egl before mujoco is imported.
 """
 
-from core.render.bench import benchmark_render
 from core.render.camera import CAMERA_PRESETS, DEFAULT_CAMERA, CameraPreset
 from core.render.clips import (
     ClipSummary,
@@ -36,7 +35,6 @@ __all__ = [
     "FeedbackStepOutcome",
     "GridDecor",
     "PreferenceClip",
-    "benchmark_render",
     "bind_phi",
     "controller_act",
     "draw_force_bar",

@@ -17,7 +17,7 @@ from typing import Any
 import httpx
 import pytest
 
-from server.harness import free_port, wait_healthy
+from tests.support.harness import free_port, wait_healthy
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts" / "screenshots"
 TOKEN = "browser-researcher-token"

@@ -6,9 +6,9 @@ import imageio_ffmpeg
 import numpy as np
 import pytest
 
+from bench.render_clips import benchmark_render
 from core.planner.grid import GridSpec
 from core.policy.controller import ExpertController
-from core.render.bench import benchmark_render
 from core.render.clips import (
     DEFAULT_HOLD_FRAMES,
     bind_phi,

@@ -27,9 +27,9 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.bootstrap import bootstrap, migrate
 from server.db import make_engine, make_session_factory
-from server.harness import free_port
 from server.models import Answer, Job, ModelVersion, Query, StudySession
 from server.settings import Settings
+from tests.support.harness import free_port
 
 TOKEN = "cluster-researcher-token"
 KINDS = ("render", "coach", "sysid")

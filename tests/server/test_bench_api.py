@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
+from bench import run as bench_run
 from coachlab.cli import build_parser
-from server import bench_run
 from server.simulate import Behaviour, SessionRun
 
 KEYS = (

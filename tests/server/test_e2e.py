@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from server.harness import serve_subprocess
 from server.simulate import simulate
+from tests.support.harness import serve_subprocess
 
 TRUE_PHI = 0.76
 """An edge of Φ (0.76..0.86): the quick SI pulls such sessions towards the middle

@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from server.harness import free_port
+from tests.support.harness import free_port
 
 SEARCH_DIRS = ("/usr/lib/postgresql/15/bin", "/usr/lib/postgresql/16/bin", "/usr/local/bin")
 

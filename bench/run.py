@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from server.harness import serve_subprocess
 from server.simulate import Behaviour, SessionRun, simulate
+from tests.support.harness import serve_subprocess
 
 P95_GOAL_S = 1.0
 """The capacity criterion: p95 wait of all answers at a concurrency level."""

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import math
-import sys
 import tempfile
 import time
 import uuid
@@ -43,9 +42,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _start_postgres() -> Any:
-    root = Path(__file__).resolve().parents[1]
-    if str(root) not in sys.path:
-        sys.path.insert(0, str(root))
     from tests.support.postgres import PostgresServer
 
     return PostgresServer().start()
@@ -139,7 +135,7 @@ async def _load(url: str, tokens: dict[str, str], seconds: float, think_s: float
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    from server.harness import serve_subprocess
+    from tests.support.harness import serve_subprocess
 
     n = int(args.participants)
     pg = None

@@ -24,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    from server.bench_run import run_bench
+    from bench.run import run_bench
 
     return run_bench(
         steps=args.steps,

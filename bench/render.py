@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from core.render import benchmark_render
+from bench.render_clips import benchmark_render
 
 PREFERENCE_TICKS = 40
 """A preference clip: 2 s of 20 Hz ticks (21 frames at the server's 10 fps)."""
