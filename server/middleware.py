@@ -22,7 +22,7 @@ CSP = (
     "font-src 'self'; object-src 'none'; base-uri 'none'; form-action 'self'; "
     "frame-ancestors 'none'"
 )
-"""For the pages in web/: ES modules from /static only, no inline or eval'd script.
+"""For the pages in server/web/: ES modules from /static only, no inline or eval'd script.
 (Inline *style* attributes are allowed; they cannot run code.)"""
 
 DOCS_PATHS = ("/docs", "/redoc")

@@ -7,7 +7,8 @@ from pathlib import Path
 from fastapi import APIRouter
 from fastapi.responses import FileResponse
 
-WEB_DIR = Path(__file__).resolve().parents[2] / "web"
+WEB_DIR = Path(__file__).resolve().parents[1] / "web"
+"""The pages and their assets, shipped inside the server package (package data)."""
 router = APIRouter(include_in_schema=False)
 
 
