@@ -15,10 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 serve: $(STAMP)
-	@if $(BIN)/coachlab serve --help >/dev/null 2>&1; then $(BIN)/coachlab serve; else \
-	  echo "CoachLab's web app is not built yet. What runs today:"; \
-	  echo "  $(BIN)/coachlab experiment fig6 --out results/fig6"; \
-	  echo "  $(BIN)/coachlab bench sim --out results/bench_sim.json"; fi
+	$(BIN)/coachlab serve
 
 test: $(STAMP)
 	$(BIN)/ruff check .

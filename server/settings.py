@@ -49,8 +49,6 @@ class Settings(BaseSettings):
     long; a live worker renews its lease every lease/3 s."""
     retry_after_s: int = 1
     """Retry-After (s) on a 202 'rendering' reply to GET next."""
-    session_cache: int = 64
-    """Sessions whose simulation state a render worker keeps in memory."""
 
     @model_validator(mode="after")
     def _refuse_default_secrets(self) -> Self:
