@@ -12,7 +12,6 @@ Wall bumps run no ticks (the sponge stays put), so they cost no simulation time.
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -211,15 +210,10 @@ class _Episode:
 
 
 def _load_pi_actual() -> LowLevelController:
-    """π_actual from its checkpoint (`core.policy.load_controller`, wherever it is exported)."""
-    for module in ("core.policy", "core.policy.learned"):
-        try:
-            load = importlib.import_module(module).load_controller
-        except (ImportError, AttributeError):
-            continue
-        controller: LowLevelController = load("wipe")
-        return controller
-    raise ImportError("core.policy has no load_controller yet")
+    """π_actual from its checkpoint (FileNotFoundError without one; torch loads lazily)."""
+    from core.policy.learned import load_controller
+
+    return load_controller("wipe")
 
 
 def controller_by_name(name: str) -> tuple[LowLevelController, str]:
