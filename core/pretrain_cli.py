@@ -24,12 +24,13 @@ from core.policy.controller import LowLevelController
 from core.policy.evaluate import evaluate_policy
 from core.policy.imitation import ImitationConfig, train_policy
 from core.policy.learned import REPO_ROOT, PolicyController, checkpoint_path, models_dir
-from core.policy.tasks import TASKS, candidates_for, check_task, make_env
-from core.sysid.candidates import CandidateSet
 from core.sysid.checkpoints import save_model
 from core.sysid.models import OSIModel, SIModel
 from core.sysid.slices import collect_si_dataset, rollout_slices, slice_dim
 from core.sysid.training import PretrainConfig, pretrain_osi, pretrain_si
+from core.tasks import candidates_for, make_env
+from core.tasks.candidates import CandidateSet
+from core.types import TASK_NAMES, check_task
 
 
 @dataclass(frozen=True)
@@ -180,7 +181,7 @@ def pretrain_task(
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = sub.add_parser("pretrain", help="train π_actual, SI and OSI for a task")
-    parser.add_argument("--task", choices=TASKS, required=True, help="which task")
+    parser.add_argument("--task", choices=TASK_NAMES, required=True, help="which task")
     parser.add_argument("--quick", action="store_true", help="tiny seeded run (< 60 s)")
     parser.add_argument(
         "--models-dir", type=Path, default=None, help="output directory (default: models/)"

@@ -18,9 +18,8 @@ from typing import Any
 import httpx
 import numpy as np
 
-from core.humans.outcomes import StepOutcome
+from core.humans.outcomes import ClipOutcome, StepOutcome
 from core.humans.registry import make_feedback_teacher, make_preference_teacher
-from server.services.sim import outcome_from_dict
 
 
 @dataclass
@@ -142,7 +141,7 @@ def run_session(
                 body["feedback"] = int(f)
             else:
                 pref_teacher = pref_teacher or make_preference_teacher(teacher)
-                outcomes = [outcome_from_dict(c["outcome"]) for c in t["clips"]]
+                outcomes = [ClipOutcome.from_dict(c["outcome"]) for c in t["clips"]]
                 ans = pref_teacher.prefer(outcomes, rng)
                 if ans.is_choice:
                     assert ans.choice is not None

@@ -19,10 +19,10 @@ import numpy as np
 
 from core.experiments.sysid_common import experiment_models, pyplot, write_csv, write_summary
 from core.humans.preference import ScriptedPreferenceTeacher
-from core.policy.tasks import make_env
 from core.pretrain_cli import prior_phi
 from core.sysid.finetune import FinetuneConfig, PreferenceSession
 from core.sysid.slices import rollout_slices
+from core.tasks import make_env
 
 MISTAKE_RATE = 0.1
 

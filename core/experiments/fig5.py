@@ -23,10 +23,10 @@ import numpy as np
 
 from core.experiments.sysid_common import experiment_models, pyplot, write_csv, write_summary
 from core.humans.preference import ScriptedPreferenceTeacher
-from core.policy.tasks import make_env
 from core.pretrain_cli import prior_phi
 from core.sysid.finetune import FinetuneConfig, PreferenceSession
 from core.sysid.slices import rollout_slices
+from core.tasks import make_env
 
 WRONG_LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
 TASK_LABEL = {"wipe": ("desk height", "m"), "push": ("cube mass", "kg")}

@@ -19,12 +19,13 @@ import torch
 
 from core.policy.controller import ExpertController, LowLevelController
 from core.policy.learned import load_controller
-from core.policy.tasks import candidates_for, check_task
-from core.sysid.candidates import CandidateSet
 from core.sysid.checkpoints import load_osi, load_si
 from core.sysid.models import OSIModel, SIModel
 from core.sysid.slices import collect_si_dataset, slice_dim
 from core.sysid.training import PretrainConfig, pretrain_osi, pretrain_si
+from core.tasks import candidates_for
+from core.tasks.candidates import CandidateSet
+from core.types import Task, check_task
 
 
 @dataclass
@@ -37,6 +38,10 @@ class SysidModels:
     si: SIModel
     osi: OSIModel
     source: str
+
+
+QUICK_EPISODES: dict[Task, int] = {"wipe": 60, "push": 40}
+"""Rollouts of the quick mode's tiny SI/OSI training set, per task."""
 
 
 def experiment_models(
@@ -57,7 +62,7 @@ def experiment_models(
         )
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    x, y = collect_si_dataset(t, ExpertController(), c, 60 if t == "wipe" else 40, rng, stride=3)
+    x, y = collect_si_dataset(t, ExpertController(), c, QUICK_EPISODES[t], rng, stride=3)
     cfg = PretrainConfig(epochs=15, batch_size=256, seed=seed)
     si, osi = SIModel(slice_dim(t), len(c)), OSIModel(slice_dim(t))
     pretrain_si(si, x, y, cfg)

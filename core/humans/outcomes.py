@@ -7,10 +7,11 @@ human is limited to what a real participant could read off the video.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any
 
-Task = Literal["wipe", "push"]
+from core.types import Task, check_task
 
 FORCE_DEVIATION_WEIGHT = 0.1
 """Weight of the press-force deviation in a wipe clip's score (see `ClipOutcome`)."""
@@ -43,22 +44,10 @@ class ClipOutcome:
     force_deviation: float | None = None
 
     def __post_init__(self) -> None:
-        if self.task == "wipe":
-            f = self.contact_in_band_fraction
-            if f is None or not 0.0 <= f <= 1.0:
-                raise ValueError(f"wipe clip needs contact_in_band_fraction in [0, 1], got {f}")
-        elif self.task == "push":
-            d = self.final_distance
-            if d is None or not (math.isfinite(d) and d >= 0.0):
-                raise ValueError(f"push clip needs a finite final_distance >= 0 m, got {d}")
-        else:
-            raise ValueError(f"task must be 'wipe' or 'push', got {self.task!r}")
+        _CHECKS[check_task(self.task)](self)
         dev = self.force_deviation
-        if dev is not None and (self.task != "wipe" or not (math.isfinite(dev) and dev >= 0.0)):
-            raise ValueError(
-                f"force_deviation is for wipe clips and must be finite and >= 0, got {dev} "
-                f"on a {self.task!r} clip"
-            )
+        if dev is not None and not (math.isfinite(dev) and dev >= 0.0):
+            raise ValueError(f"force_deviation must be finite and >= 0, got {dev}")
         if self.frame_scores is not None:
             if len(self.frame_scores) == 0 or not all(map(math.isfinite, self.frame_scores)):
                 raise ValueError(
@@ -70,12 +59,58 @@ class ClipOutcome:
     def score(self) -> float:
         """Higher is better: the in-band fraction (wipe, minus the weighted force deviation
         when given) or minus the final distance (push)."""
-        if self.task == "wipe":
-            assert self.contact_in_band_fraction is not None
-            penalty = 0.0 if self.force_deviation is None else self.force_deviation
-            return float(self.contact_in_band_fraction) - FORCE_DEVIATION_WEIGHT * penalty
-        assert self.final_distance is not None
-        return -float(self.final_distance)
+        return _SCORES[self.task](self)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields (what a store keeps beside a clip)."""
+        return {
+            "task": self.task,
+            "contact_in_band_fraction": self.contact_in_band_fraction,
+            "final_distance": self.final_distance,
+            "frame_scores": list(self.frame_scores) if self.frame_scores is not None else None,
+            "force_deviation": self.force_deviation,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> ClipOutcome:
+        """The inverse of `to_dict` (missing optional fields read as None)."""
+        fs = d.get("frame_scores")
+        return cls(
+            d["task"],
+            contact_in_band_fraction=d.get("contact_in_band_fraction"),
+            final_distance=d.get("final_distance"),
+            frame_scores=tuple(fs) if fs is not None else None,
+            force_deviation=d.get("force_deviation"),
+        )
+
+
+def _check_wipe(o: ClipOutcome) -> None:
+    f = o.contact_in_band_fraction
+    if f is None or not 0.0 <= f <= 1.0:
+        raise ValueError(f"wipe clip needs contact_in_band_fraction in [0, 1], got {f}")
+
+
+def _check_push(o: ClipOutcome) -> None:
+    d = o.final_distance
+    if d is None or not (math.isfinite(d) and d >= 0.0):
+        raise ValueError(f"push clip needs a finite final_distance >= 0 m, got {d}")
+    if o.force_deviation is not None:
+        raise ValueError(f"force_deviation is for wipe clips, got {o.force_deviation} on push")
+
+
+def _wipe_score(o: ClipOutcome) -> float:
+    assert o.contact_in_band_fraction is not None
+    penalty = 0.0 if o.force_deviation is None else o.force_deviation
+    return float(o.contact_in_band_fraction) - FORCE_DEVIATION_WEIGHT * penalty
+
+
+def _push_score(o: ClipOutcome) -> float:
+    assert o.final_distance is not None
+    return -float(o.final_distance)
+
+
+_CHECKS: dict[Task, Callable[[ClipOutcome], None]] = {"wipe": _check_wipe, "push": _check_push}
+_SCORES: dict[Task, Callable[[ClipOutcome], float]] = {"wipe": _wipe_score, "push": _push_score}
 
 
 @dataclass(frozen=True)

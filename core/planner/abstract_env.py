@@ -12,6 +12,7 @@ Wall bumps run no ticks (the sponge stays put), so they cost no simulation time.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -234,6 +235,10 @@ def controller_by_name(name: str) -> tuple[LowLevelController, str]:
         return ExpertController(), f"expert (pi_actual unavailable: {err})"
 
 
+TickHook = Callable[[WipeEnv, Mapping[str, Any], bool], None]
+"""`on_tick(env, info, last)`: called after each tick of a planner step."""
+
+
 class AbstractEnv:
     """M_abstract on top of M_actual: planner steps executed by a low-level controller.
 
@@ -298,8 +303,11 @@ class AbstractEnv:
         self.obs = self.obs.copy()
         self.obs[WipeEnv.OBS["goal"]] = goal  # the controller sees the new g at once
 
-    def step(self, move: Move | int) -> AbstractStep:
-        """Execute one planner step through the control stack."""
+    def step(self, move: Move | int, on_tick: TickHook | None = None) -> AbstractStep:
+        """Execute one planner step through the control stack.
+
+        `on_tick(env, info, last)` runs after every 20 Hz tick of the drive (a camera
+        films through it); a wall bump runs no ticks."""
         if self.world.done:
             raise RuntimeError("episode is over: call reset()")
         move = Move(move)
@@ -310,7 +318,7 @@ class AbstractEnv:
         if goal_cell == self.world.cell:
             transition = self.world.step(move)  # a wall bump: the arm does not move
         else:
-            arrived = self._drive_to(self.spec.cell_center(*goal_cell), forces)
+            arrived = self._drive_to(self.spec.cell_center(*goal_cell), forces, on_tick)
             actual = self.spec.cell_of(*self.tool_xy)
             if arrived and actual == goal_cell:
                 transition = self.world.step(move)
@@ -334,17 +342,23 @@ class AbstractEnv:
         self._steps_taken.append(step)
         return step
 
-    def _drive_to(self, goal_xy: tuple[float, float], forces: ForceStats) -> bool:
+    def _drive_to(
+        self, goal_xy: tuple[float, float], forces: ForceStats, on_tick: TickHook | None
+    ) -> bool:
         """Run the controller tick by tick until arrival or timeout; True if it arrived."""
         self._set_goal(goal_xy)
-        for _ in range(self.config.max_ticks_per_step):
+        ticks = self.config.max_ticks_per_step
+        for tick in range(1, ticks + 1):
             action = self.controller.action(self.env, self.obs, self.phi)
             self.obs, _, _, _, info = self.env.step(action)
             forces.add(info)
             self._ep.forces.add(info)
             if info["contact_force"] >= CONTACT_MIN_FORCE:
                 self._ep.touched |= 1 << self.spec.index(*self.spec.cell_of(*self.tool_xy))
-            if info["goal_distance"] < self.config.arrival_tolerance:
+            arrived = bool(info["goal_distance"] < self.config.arrival_tolerance)
+            if on_tick is not None:
+                on_tick(self.env, info, arrived or tick == ticks)
+            if arrived:
                 return True
         return False
 

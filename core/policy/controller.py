@@ -11,9 +11,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from core.sim.envs import PushEnv, WipeEnv
-
-TaskEnv = WipeEnv | PushEnv
+from core.sim.envs import TaskEnv
 
 
 class LowLevelController(Protocol):

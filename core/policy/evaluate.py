@@ -13,7 +13,9 @@ from typing import Any
 import numpy as np
 
 from core.policy.controller import ExpertController, LowLevelController
-from core.policy.tasks import TaskEnv, check_task, make_env, phi_option, phi_range
+from core.sim.envs import TaskEnv
+from core.tasks import make_env, phi_range, task_spec
+from core.types import check_task
 
 
 @dataclass(frozen=True)
@@ -32,21 +34,21 @@ def rollout(
     env: TaskEnv, controller: LowLevelController, seed: int, phi: float, cond_phi: float
 ) -> EpisodeStats:
     """Run one episode of `controller` believing `cond_phi` in an env whose φ is `phi`."""
-    task = check_task(env.task)
-    obs, info = env.reset(seed=seed, options={phi_option(task): phi})
+    spec = task_spec(env.task)
+    obs, info = env.reset(seed=seed, options=spec.reset_options(phi))
     contact = in_band = after = 0.0
     touched = False
     steps = 0
     for steps in range(1, env.max_steps + 1):  # noqa: B007
         obs, _, terminated, truncated, info = env.step(controller.action(env, obs, cond_phi))
-        if task == "wipe":
+        if spec.presses:
             touched = touched or info["contact_fraction"] > 0
             contact += info["contact_fraction"]
             in_band += info["in_band_fraction"]
             after += 1.0 if touched else 0.0
         if terminated or truncated:
             break
-    dist = info["goal_distance"] if task == "wipe" else info["cube_distance"]
+    dist = info[spec.distance_key]
     return EpisodeStats(bool(info["is_success"]), steps, contact, in_band, after, float(dist))
 
 
@@ -87,7 +89,7 @@ def evaluate_policy(
         "policy_mean_final_distance": float(np.mean([e.final_distance for e in learned])),
         "expert_mean_final_distance": float(np.mean([e.final_distance for e in expert])),
     }
-    if t == "wipe":
+    if task_spec(t).presses:
         contact = sum(e.contact_samples for e in learned)
         band = sum(e.in_band_samples for e in learned)
         after = sum(e.samples_after_contact for e in learned)

@@ -21,17 +21,11 @@ import torch
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from core.policy.features import at_stroke_end, policy_features
 from core.policy.network import NumpyMLP, PolicyNet
-from core.policy.tasks import (
-    Task,
-    TaskEnv,
-    at_stroke_end,
-    check_task,
-    make_env,
-    phi_option,
-    phi_range,
-    policy_features,
-)
+from core.sim.envs import TaskEnv
+from core.tasks import make_env, phi_option, phi_range
+from core.types import Task, check_task
 
 FloatArray = NDArray[np.float64]
 Actor = Callable[[FloatArray], FloatArray]

@@ -16,9 +16,11 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from core.policy.controller import TaskEnv
+from core.policy.controller import ExpertController, LowLevelController
+from core.policy.features import policy_features
 from core.policy.network import NumpyMLP, PolicyNet
-from core.policy.tasks import Task, check_task, policy_features
+from core.sim.envs import TaskEnv
+from core.types import Task, check_task
 
 MODELS_ENV_VAR = "COACHLAB_MODELS_DIR"
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -66,6 +68,14 @@ class PolicyController:
     def save(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         torch.save({"task": self.task, **self.net.to_checkpoint()}, path)
+
+
+def load_or_expert(task: str, models_dir: Path | None = None) -> tuple[LowLevelController, str]:
+    """π_actual if its checkpoint loads, else the expert P; returns (controller, label)."""
+    try:
+        return load_controller(task, models_dir), "pi_actual"
+    except (FileNotFoundError, ValueError) as err:
+        return ExpertController(), f"expert (pi_actual unavailable: {type(err).__name__})"
 
 
 def load_controller(task: str, models_dir: Path | None = None) -> PolicyController:

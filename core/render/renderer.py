@@ -14,7 +14,6 @@ from types import TracebackType
 from typing import Any
 
 import mujoco
-import numpy as np
 
 from core.render.camera import DEFAULT_CAMERA, CameraLike, resolve_camera
 from core.render.decor import GOAL_RGBA, GridDecor, add_disc, add_grid, tint_geom
@@ -30,6 +29,7 @@ from core.render.encode import (
 )
 from core.render.overlay import draw_force_bar, force_rgba
 from core.sim.scene import Scene
+from core.tasks import task_spec
 
 DEFAULT_WIDTH, DEFAULT_HEIGHT = 320, 240
 TICK_HZ = 20
@@ -67,8 +67,7 @@ def untextured_planes(scene: mujoco.MjvScene) -> None:
 
 def measured_force(scene: Scene) -> float:
     """The tool's contact force now (N): normal (z) for the sponge, magnitude for the pusher."""
-    f = scene.tool_contact_force()
-    return float(f[2]) if scene.task == "wipe" else float(np.linalg.norm(f))
+    return task_spec(scene.task).shown_force(scene)
 
 
 class ClipRenderer:

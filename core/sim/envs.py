@@ -27,7 +27,8 @@ from core.sim.params import (
     check_desk_height,
     check_goal,
 )
-from core.sim.scene import Scene, Task
+from core.sim.scene import Scene
+from core.types import Task
 
 FloatArray = NDArray[np.float64]
 
@@ -158,6 +159,18 @@ class _StackEnv(gym.Env[FloatArray, NDArray[np.float32]]):
         assert log is not None
         self._steps += 1
         return log.contact_fz
+
+    @property
+    def steps(self) -> int:
+        """Policy ticks since the last reset (the episode ends at `max_steps`)."""
+        return self._steps
+
+    @steps.setter
+    def steps(self, value: int) -> None:
+        """Set when a saved simulation state is restored mid-episode."""
+        if value < 0:
+            raise ValueError(f"steps must be >= 0, got {value}")
+        self._steps = int(value)
 
     def velocity_to_action(self, velocity: FloatArray) -> NDArray[np.float32]:
         """Express an x_0 velocity (m/s) as this env's normalised action."""
@@ -366,3 +379,7 @@ class PushEnv(_StackEnv):
             self.stack.x0, s.tool_pos, s.cube_pos, self.target, s.desk_height, m, self.expert
         )
         return self.velocity_to_action(v)
+
+
+TaskEnv = WipeEnv | PushEnv
+"""Either task's environment."""

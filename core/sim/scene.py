@@ -7,12 +7,11 @@ indexing joints through jnt_qposadr/jnt_dofadr so a free-joint cube shifts nothi
 
 from __future__ import annotations
 
-from typing import Literal
+from dataclasses import dataclass
 
 import mujoco
 import numba
 import numpy as np
-from numpy.typing import NDArray
 
 from core.sim.params import (
     CUBE_MASS_DEFAULT,
@@ -29,9 +28,7 @@ from core.sim.ur5e import (
     ur5e_body_xml,
     ur5e_sensor_xml,
 )
-
-Task = Literal["wipe", "push"]
-TASKS: tuple[Task, ...] = ("wipe", "push")
+from core.types import FloatArray, Task, check_task
 
 TIMESTEP = 0.002
 """Physics step (s): 500 Hz, the rate SPD runs at."""
@@ -44,20 +41,39 @@ DESK_HALF_EXTENTS = (0.40, 0.55, 0.025)
 """Desk top slab half sizes (m): 0.8 x 1.1 m, 5 cm thick."""
 CUBE_SIZE = 0.05
 CUBE_FRICTION = 0.5
-FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """What one task puts on the desk."""
+
+    tool: ToolSpec
+    tool_geom: str
+    """Name of the tool's contact geom (the sponge or the pusher)."""
+    cube: bool
+    """A free 50 mm cube on the desk (push)."""
+    goal_alpha: float
+    """Opacity of the red goal marker (wipe shows where the sponge heads)."""
+    target_alpha: float
+    """Opacity of the green target disc (push shows where the cube should go)."""
+
+
+SCENES: dict[Task, SceneSpec] = {
+    "wipe": SceneSpec(sponge(), "sponge", cube=False, goal_alpha=0.9, target_alpha=0.0),
+    "push": SceneSpec(pusher(), "pusher", cube=True, goal_alpha=0.0, target_alpha=1.0),
+}
 
 
 def build_scene_xml(task: Task) -> str:
     """MJCF of the UR5e over the desk, with the task's tool (and the cube for Push)."""
-    if task not in TASKS:
-        raise ValueError(f"task={task!r} is not one of {TASKS}")
-    tool: ToolSpec = sponge() if task == "wipe" else pusher()
+    spec = SCENES[check_task(task)]
+    tool = spec.tool
     dx, dy = DESK_CENTER_XY
     hx, hy, hz = DESK_HALF_EXTENTS
     top = DESK_HEIGHT_DEFAULT
     half_cube = CUBE_SIZE / 2
     cube = ""
-    if task == "push":
+    if spec.cube:
         inertia = CUBE_MASS_DEFAULT * CUBE_SIZE**2 / 6
         cube = f"""
     <body name="cube" pos="{dx} 0 {top + half_cube}">
@@ -100,9 +116,9 @@ def build_scene_xml(task: Task) -> str:
     <geom name="desk" type="box" size="{hx} {hy} {hz}" pos="{dx} {dy} {top - hz}"
           material="desk" friction="0.6 0.005 0.0001" contype="1" conaffinity="1"/>
     <site name="goal" pos="{dx} 0 {top + 0.001}" size="0.012"
-          rgba="1 0.1 0.1 {0.9 if task == "wipe" else 0}" type="sphere"/>
+          rgba="1 0.1 0.1 {spec.goal_alpha}" type="sphere"/>
     <site name="target" pos="{dx} 0.1 {top + 0.0005}" size="0.02 0.0005"
-          type="cylinder" rgba="0.1 0.8 0.2 {1 if task == "push" else 0}"/>
+          type="cylinder" rgba="0.1 0.8 0.2 {spec.target_alpha}"/>
     <camera name="desk_cam" pos="0.5 -0.95 1.30" xyaxes="1 0 0 0 0.447 0.894" fovy="50"/>
     <camera name="side_cam" pos="0.5 -1.4 1.0" xyaxes="1 0 0 0 0.1 1"/>
     {ur5e_body_xml(tool.xml, BASE_POS)}
@@ -116,9 +132,7 @@ def build_scene_xml(task: Task) -> str:
   </sensor>
   <keyframe>
     <key name="home" qpos="{" ".join(f"{v:.6f}" for v in HOME_QPOS)}{
-        " " + " ".join(f"{v}" for v in (dx, 0.0, top + half_cube, 1, 0, 0, 0))
-        if task == "push"
-        else ""
+        " " + " ".join(f"{v}" for v in (dx, 0.0, top + half_cube, 1, 0, 0, 0)) if spec.cube else ""
     }"/>
   </keyframe>
 </mujoco>
@@ -153,8 +167,8 @@ class Scene:
         self.target_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "target")
         self.desk_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "desk")
         self.tool_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "tool")
-        tool_geom_name = "sponge" if task == "wipe" else "pusher"
-        self.tool_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, tool_geom_name)
+        self.spec = SCENES[task]
+        self.tool_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, self.spec.tool_geom)
         force_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "flange_force")
         self.force_adr = int(m.sensor_adr[force_id])
         self.cube_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "cube")
@@ -164,7 +178,7 @@ class Scene:
             self.cube_qpos_adr = int(m.jnt_qposadr[cube_joint])
             self.cube_dof_adr = int(m.jnt_dofadr[cube_joint])
         self.desk_height = DESK_HEIGHT_DEFAULT
-        self.cube_mass = CUBE_MASS_DEFAULT if task == "push" else 0.0
+        self.cube_mass = CUBE_MASS_DEFAULT if self.spec.cube else 0.0
         self._force_bias = np.zeros(3)
         # Views into MjData for the force path (valid for the data's lifetime).
         self._force_site = self.data.sensordata[self.force_adr : self.force_adr + 3]

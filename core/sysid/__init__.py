@@ -1,6 +1,5 @@
 """System identification: SI over a candidate set Φ, the OSI baseline, preference losses."""
 
-from core.sysid.candidates import CandidateSet, cube_masses, desk_heights
 from core.sysid.losses import (
     cross_entropy_preference_loss,
     nway_preference_loss,
@@ -8,6 +7,7 @@ from core.sysid.losses import (
 )
 from core.sysid.models import OSIModel, SIModel, mlp_trunk
 from core.sysid.training import PretrainConfig, finetune_step, pretrain_osi, pretrain_si
+from core.tasks.candidates import CandidateSet, cube_masses, desk_heights
 
 __all__ = [
     "CandidateSet",

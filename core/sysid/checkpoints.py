@@ -12,8 +12,8 @@ from typing import Any
 import torch
 
 from core.policy.learned import require_checkpoint
-from core.policy.tasks import check_task
 from core.sysid.models import OSIModel, SIModel
+from core.types import check_task
 
 
 def save_model(model: SIModel | OSIModel, task: str, path: Path, **extra: Any) -> None:

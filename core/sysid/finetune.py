@@ -3,7 +3,8 @@
 One session has a true φ that the model never sees. Each step:
 1. sample N distinct candidates φ_i from Φ (`propose`),
 2. run the controller conditioned on each φ_i in the true environment, every
-   clip from the same start state (`run_clips`), summarised as a `ClipOutcome`
+   clip from the same start state (`run_clips`, through the one clip pipeline
+   `core.clips.run_preference_clip`), summarised as a `ClipOutcome`
    (what a person can see),
 3. ask a teacher which clip looks right,
 4. update SI with Eq 2 (N = 2) / Eq 3 (N > 2), or CE for the ablation, on the
@@ -23,13 +24,14 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from core.clips.preference import run_preference_clip
 from core.humans.base import PreferenceAnswer, PreferenceTeacher
 from core.humans.outcomes import ClipOutcome
 from core.policy.controller import LowLevelController
-from core.policy.tasks import TaskEnv, check_task, phi_option
-from core.sysid.candidates import CandidateSet
+from core.sim.envs import TaskEnv
 from core.sysid.models import SIModel
 from core.sysid.training import FinetuneLoss, finetune_step
+from core.tasks.candidates import CandidateSet
 
 FloatArray = NDArray[np.float64]
 Sampling = Literal["uniform", "belief"]
@@ -55,12 +57,9 @@ class FinetuneConfig:
     rest of the session. Clipping keeps each answer's step bounded (docs/learning.md)."""
     sampling: Sampling = "uniform"
     """'uniform': φ_i drawn uniformly from Φ (Alg 2); 'belief': from the current SI belief."""
-    wipe_clip_ticks: int = 40
-    """Length of a wipe clip in policy ticks (2 s at 20 Hz)."""
-    push_clip_ticks: int = 200
-    """Longest push clip (10 s, a whole episode). A push clip ends earlier once the
-    robot has pushed the cube and both have come to rest (`run_clip`), not at success:
-    it shows where the cube stops."""
+    clip_ticks: int | None = None
+    """Override of every clip's length in ticks (short clips in tests); None: the task
+    table's clip rules (`TASKS[task].clip_ticks` and its meter), as people see them."""
 
     def __post_init__(self) -> None:
         if self.num_shown < 2:
@@ -75,11 +74,8 @@ class FinetuneConfig:
             raise ValueError(f"loss must be 'soft' or 'ce', got {self.loss!r}")
         if self.sampling not in ("uniform", "belief"):
             raise ValueError(f"sampling must be 'uniform' or 'belief', got {self.sampling!r}")
-        if self.wipe_clip_ticks < 1 or self.push_clip_ticks < 1:
-            raise ValueError(
-                f"clip lengths must be >= 1 tick, got {self.wipe_clip_ticks}, "
-                f"{self.push_clip_ticks}"
-            )
+        if self.clip_ticks is not None and self.clip_ticks < 1:
+            raise ValueError(f"clip_ticks must be >= 1 or None, got {self.clip_ticks}")
 
 
 def finetune_optimizer(model: SIModel, lr: float) -> torch.optim.Optimizer:
@@ -155,73 +151,6 @@ def apply_preferred_candidate(
     )
 
 
-PUSH_MOVED = 0.005
-"""A push clip can end once the cube has moved this far from its start (m)..."""
-PUSH_REST_TICKS = 10
-"""... and the tool and cube have then stood still for this many ticks (0.5 s)..."""
-PUSH_REST_TOOL_STEP = 2.5e-4
-"""... the tool moving less than this per tick (m, 5 mm/s)..."""
-PUSH_REST_CUBE_STEP = 1e-4
-"""... and the cube less than this per tick (m, 2 mm/s)."""
-
-
-def run_clip(
-    env: TaskEnv,
-    controller: LowLevelController,
-    true_phi: float,
-    candidate: float,
-    seed: int,
-    ticks: int | None = None,
-) -> ClipOutcome:
-    """One preference clip: the controller believing `candidate` in the true env."""
-    task = check_task(env.task)
-    obs, info = env.reset(seed=seed, options={phi_option(task): true_phi})
-    n = ticks or env.max_steps
-    in_band = dev = 0.0
-    count = 0
-    frames: list[float] = []
-    still = 0
-    cube_start = tool_prev = cube_prev = None
-    if task == "wipe":
-        gains = env.stack.config.admittance.stiffness
-        nominal = float(gains[2]) * env.expert.press_depth
-    for _ in range(n):
-        obs, _, _, truncated, info = env.step(controller.action(env, obs, candidate))
-        count += 1
-        if task == "wipe":
-            in_band += info["in_band_fraction"]
-            dev += abs(info["contact_force"] - nominal) / nominal
-            frames.append(info["in_band_fraction"])
-        else:
-            frames.append(-info["cube_distance"])
-            # What a viewer sees: the cube was pushed, then robot and cube stand still.
-            tool, cube = env.scene.tool_pos.copy(), env.scene.cube_pos.copy()
-            if cube_start is None:
-                cube_start = cube
-            if tool_prev is not None and cube_prev is not None:
-                resting = (
-                    float(np.linalg.norm(tool - tool_prev)) < PUSH_REST_TOOL_STEP
-                    and float(np.linalg.norm(cube - cube_prev)) < PUSH_REST_CUBE_STEP
-                )
-                moved = float(np.linalg.norm(cube[:2] - cube_start[:2])) > PUSH_MOVED
-                still = still + 1 if resting and moved else 0
-            tool_prev, cube_prev = tool, cube
-            if still >= PUSH_REST_TICKS:
-                break
-        if truncated:  # not `terminated`: a clip has a fixed length, so it shows where
-            break  # things come to rest (a push that is about to overshoot keeps going)
-    if task == "wipe":
-        return ClipOutcome(
-            "wipe",
-            contact_in_band_fraction=min(1.0, in_band / count),
-            force_deviation=dev / count,
-            frame_scores=tuple(f / count for f in frames),
-        )
-    return ClipOutcome(
-        "push", final_distance=float(info["cube_distance"]), frame_scores=tuple(frames)
-    )
-
-
 @dataclass
 class StepRecord:
     """What one preference step showed, what the teacher said, and the estimate after."""
@@ -281,16 +210,15 @@ class PreferenceSession:
 
     def run_clips(self, shown: Sequence[int], seed: int) -> list[ClipOutcome]:
         """Alg 2 line 2-3: one clip per shown candidate, all from the same start (seed)."""
-        ticks = self.cfg.wipe_clip_ticks if self.env.task == "wipe" else self.cfg.push_clip_ticks
         return [
-            run_clip(
+            run_preference_clip(
                 self.env,
                 self.controller,
                 self.true_phi,
                 float(self.candidates.values[i]),
                 seed,
-                ticks,
-            )
+                max_ticks=self.cfg.clip_ticks,
+            ).outcome
             for i in shown
         ]
 

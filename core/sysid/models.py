@@ -14,7 +14,7 @@ import torch
 from numpy.typing import ArrayLike
 from torch import nn
 
-from core.sysid.candidates import CandidateSet
+from core.tasks.candidates import CandidateSet
 
 HIDDEN: tuple[int, ...] = (256, 128, 64, 32)
 """Hidden widths of the paper's SI and OSI networks (§5.3)."""

@@ -17,9 +17,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.policy.controller import LowLevelController
-from core.policy.tasks import TaskEnv, check_task, make_env, phi_option
-from core.sim.envs import PushEnv, WipeEnv
-from core.sysid.candidates import CandidateSet
+from core.sim.envs import TaskEnv
+from core.tasks import make_env, task_spec
+from core.tasks.candidates import CandidateSet
 
 FloatArray = NDArray[np.float64]
 HISTORY = 3
@@ -28,15 +28,25 @@ HISTORY = 3
 
 def slice_state(task: str, obs: FloatArray) -> FloatArray:
     """The observation parts a slice keeps for `task` (see the module docstring)."""
-    if check_task(task) == "wipe":
-        s = WipeEnv.OBS
-        return np.concatenate((obs[s["tool_pos"]], obs[s["force"]], obs[s["x0"]]))
-    s = PushEnv.OBS
-    return np.concatenate((obs[s["tool_pos"]], obs[s["force"]], obs[s["x0"]], obs[s["cube_pos"]]))
+    spec = task_spec(task)
+    fields = spec.env_class.OBS
+    return np.concatenate([obs[..., fields[name]] for name in spec.slice_fields], axis=-1)
 
 
 def state_dim(task: str) -> int:
-    return 9 if check_task(task) == "wipe" else 12
+    spec = task_spec(task)
+    fields = spec.env_class.OBS
+    return sum(fields[n].stop - fields[n].start for n in spec.slice_fields)
+
+
+def run_slices(
+    task: str, observations: FloatArray, actions: FloatArray, h: int = HISTORY
+) -> FloatArray:
+    """Slices of a recorded run (e.g. a `PreferenceRun`'s observations and actions)."""
+    obs = np.asarray(observations, dtype=np.float64)
+    if obs.shape[0] == 0:
+        return np.zeros((0, h * (state_dim(task) + 3)))
+    return make_slices(slice_state(task, obs), actions, h)
 
 
 def slice_dim(task: str, h: int = HISTORY) -> int:
@@ -69,8 +79,8 @@ def rollout_slices(
     h: int = HISTORY,
 ) -> FloatArray:
     """Slices of one episode in an env with φ = `phi`, the controller believing `belief`."""
-    task = check_task(env.task)
-    obs, _ = env.reset(seed=seed, options={**(options or {}), phi_option(task): phi})
+    task = env.task
+    obs, _ = env.reset(seed=seed, options=task_spec(task).reset_options(phi, **(options or {})))
     states, actions = [], []
     for _ in range(ticks or env.max_steps):
         a = controller.action(env, obs, belief)

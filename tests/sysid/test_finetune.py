@@ -8,16 +8,16 @@ from core.humans.base import PreferenceAnswer
 from core.humans.outcomes import ClipOutcome
 from core.humans.preference import ScriptedPreferenceTeacher
 from core.policy.controller import ExpertController
-from core.policy.tasks import candidates_for, make_env
+from core.clips import run_preference_clip
 from core.sysid.finetune import (
     FinetuneConfig,
     PreferenceSession,
     apply_preference,
     apply_preferred_candidate,
-    run_clip,
 )
 from core.sysid.models import SIModel
 from core.sysid.slices import make_slices, rollout_slices, slice_dim
+from core.tasks import candidates_for, make_env
 
 
 def model() -> SIModel:
@@ -75,7 +75,8 @@ def test_wipe_clip_scores_peak_at_the_true_height() -> None:
     env = make_env("wipe")
     c = candidates_for("wipe")
     scores = [
-        run_clip(env, ExpertController(), 0.80, float(v), seed=1, ticks=30).score for v in c.values
+        run_preference_clip(env, ExpertController(), 0.80, float(v), seed=1, max_ticks=30).outcome.score
+        for v in c.values
     ]
     assert int(np.argmax(scores)) == c.index_of(0.80)
     assert scores[c.index_of(0.79)] > scores[c.index_of(0.77)]

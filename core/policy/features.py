@@ -1,64 +1,23 @@
-"""What differs between the two tasks for learning: envs, φ ranges, input features.
-
-π_actual, SI/OSI and the experiments share these helpers so that a policy, a
-system-identification model and a preference clip all read the same parts of
-an observation.
-"""
+"""π_actual's input features: the observation, φ, and the task's relative vectors."""
 
 from __future__ import annotations
 
-from typing import Literal
+from collections.abc import Callable
 
 import numpy as np
-from numpy.typing import NDArray
 
 from core.control.expert import GRAVITY, ExpertConfig
 from core.sim.envs import PushEnv, WipeEnv
 from core.sim.scene import CUBE_SIZE
 from core.sim.tools import PUSHER_RADIUS
-from core.sysid.candidates import CandidateSet, cube_masses, desk_heights
+from core.types import FloatArray, Task, check_task
 
-Task = Literal["wipe", "push"]
-TASKS: tuple[Task, ...] = ("wipe", "push")
-FloatArray = NDArray[np.float64]
-TaskEnv = WipeEnv | PushEnv
 OBS_DIM: dict[Task, int] = {"wipe": 27, "push": 30}
 """Observation sizes of WipeEnv and PushEnv."""
 _PUSH = ExpertConfig()
 _CONTACT_OFFSET = CUBE_SIZE / 2 + PUSHER_RADIUS
 _END_ZONE_INDEX = -2
 """Where `policy_features` puts Push's "touching the cube in the end zone" flag."""
-
-
-def check_task(task: str) -> Task:
-    """Return `task` if it is 'wipe' or 'push', else raise ValueError naming it."""
-    if task == "wipe":
-        return "wipe"
-    if task == "push":
-        return "push"
-    raise ValueError(f"task must be one of {list(TASKS)}, got {task!r}")
-
-
-def make_env(task: str, **kwargs: object) -> TaskEnv:
-    """A fresh environment for `task` (no rendering unless asked)."""
-    t = check_task(task)
-    return WipeEnv(**kwargs) if t == "wipe" else PushEnv(**kwargs)
-
-
-def candidates_for(task: str) -> CandidateSet:
-    """The SI candidate set Φ of a task: desk heights (wipe) or cube masses (push)."""
-    return desk_heights() if check_task(task) == "wipe" else cube_masses()
-
-
-def phi_range(task: str) -> tuple[float, float]:
-    """The continuous φ range training data is drawn from: the span of Φ."""
-    values = candidates_for(task).values
-    return float(values[0]), float(values[-1])
-
-
-def phi_option(task: str) -> str:
-    """The `reset` option naming φ for the task's env."""
-    return "desk_height" if check_task(task) == "wipe" else "cube_mass"
 
 
 def policy_features(task: str, obs: FloatArray, phi: float) -> FloatArray:
@@ -72,19 +31,21 @@ def policy_features(task: str, obs: FloatArray, phi: float) -> FloatArray:
     dim = OBS_DIM[check_task(task)]
     if o.shape != (dim,):
         raise ValueError(f"{task} observation must have shape ({dim},), got {o.shape}")
-    return np.concatenate((o, [phi], _relative(task, o, phi)))
+    return np.concatenate((o, [phi], _RELATIVE[check_task(task)](o, phi)))
 
 
 def at_stroke_end(task: str, features: FloatArray) -> bool:
     """Push: the state is at the end of a stroke (touching the cube in the end zone)."""
-    return check_task(task) == "push" and bool(features[_END_ZONE_INDEX] > 0.5)
+    return _HAS_STROKE_END[check_task(task)] and bool(features[_END_ZONE_INDEX] > 0.5)
 
 
-def _relative(task: str, o: FloatArray, phi: float) -> FloatArray:
-    if task == "wipe":
-        s = WipeEnv.OBS
-        x0, tool, goal = o[s["x0"]], o[s["tool_pos"]], o[s["goal"]]
-        return np.concatenate((goal - x0[:2], [phi - x0[2], phi - tool[2]], tool - x0))
+def _wipe_relative(o: FloatArray, phi: float) -> FloatArray:
+    s = WipeEnv.OBS
+    x0, tool, goal = o[s["x0"]], o[s["tool_pos"]], o[s["goal"]]
+    return np.concatenate((goal - x0[:2], [phi - x0[2], phi - tool[2]], tool - x0))
+
+
+def _push_relative(o: FloatArray, phi: float) -> FloatArray:
     s = PushEnv.OBS
     x0, tool, cube, target = o[s["x0"]], o[s["tool_pos"]], o[s["cube_pos"]], o[s["target"]]
     to_target = target - cube[:2]
@@ -127,3 +88,10 @@ def _relative(task: str, o: FloatArray, phi: float) -> FloatArray:
             [float(in_end_zone), float(in_end_zone and past_up >= -0.002)],
         )
     )
+
+
+_RELATIVE: dict[Task, Callable[[FloatArray, float], FloatArray]] = {
+    "wipe": _wipe_relative,
+    "push": _push_relative,
+}
+_HAS_STROKE_END: dict[Task, bool] = {"wipe": False, "push": True}

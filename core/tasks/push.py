@@ -1,0 +1,85 @@
+"""Pushing a 50 mm cube to a target; φ is the cube's mass."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from core.humans.outcomes import ClipOutcome
+from core.sim.envs import PushEnv
+from core.sim.params import check_cube_mass
+from core.sim.scene import Scene
+from core.tasks.candidates import cube_masses
+from core.tasks.spec import Info, TaskEnv, TaskSpec
+
+PUSH_CLIP_TICKS = 200
+"""The longest push preference clip (10 s, a whole episode)."""
+PUSH_MOVED = 0.005
+"""A push clip can end once the cube has moved this far from its start (m)..."""
+PUSH_REST_TICKS = 10
+"""... and the tool and cube have then stood still for this many ticks (0.5 s)..."""
+PUSH_REST_TOOL_STEP = 2.5e-4
+"""... the tool moving less than this per tick (m, 5 mm/s)..."""
+PUSH_REST_CUBE_STEP = 1e-4
+"""... and the cube less than this per tick (m, 2 mm/s)."""
+
+
+def contact_force(scene: Scene) -> float:
+    """The magnitude of the pusher's contact force (N)."""
+    return float(np.linalg.norm(scene.tool_contact_force()))
+
+
+class PushClipMeter:
+    """Final cube-to-target distance; the clip ends once the cube was pushed and rests.
+
+    A viewer judges the mass by where the cube stops, so a clip runs past success (a
+    push that is about to overshoot keeps going) until robot and cube stand still.
+    """
+
+    def __init__(self, env: TaskEnv) -> None:
+        self.per_tick: list[float] = []
+        self.distance = float("nan")
+        self.still = 0
+        self.cube_start: np.ndarray | None = None
+        self.tool_prev: np.ndarray | None = None
+        self.cube_prev: np.ndarray | None = None
+
+    def tick(self, env: TaskEnv, info: Info) -> bool:
+        self.distance = float(info["cube_distance"])
+        self.per_tick.append(-self.distance)
+        tool, cube = env.scene.tool_pos.copy(), env.scene.cube_pos.copy()
+        if self.cube_start is None:
+            self.cube_start = cube
+        if self.tool_prev is not None and self.cube_prev is not None:
+            resting = (
+                float(np.linalg.norm(tool - self.tool_prev)) < PUSH_REST_TOOL_STEP
+                and float(np.linalg.norm(cube - self.cube_prev)) < PUSH_REST_CUBE_STEP
+            )
+            moved = float(np.linalg.norm(cube[:2] - self.cube_start[:2])) > PUSH_MOVED
+            self.still = self.still + 1 if resting and moved else 0
+        self.tool_prev, self.cube_prev = tool, cube
+        return self.still >= PUSH_REST_TICKS
+
+    def outcome(self) -> ClipOutcome:
+        if not self.per_tick:
+            raise ValueError("a clip outcome needs at least one tick")
+        return ClipOutcome("push", final_distance=self.distance, frame_scores=tuple(self.per_tick))
+
+
+PUSH = TaskSpec(
+    name="push",
+    env_class=PushEnv,
+    phi_option="cube_mass",
+    phi_label="cube mass",
+    phi_units="kg",
+    candidates=cube_masses,
+    check_phi=check_cube_mass,
+    clip_ticks=PUSH_CLIP_TICKS,
+    meter=PushClipMeter,
+    goal_disc=False,
+    camera="push",
+    slice_fields=("tool_pos", "force", "x0", "cube_pos"),
+    presses=False,
+    distance_key="cube_distance",
+    shown_force=contact_force,
+    nominal_force=lambda env: None,
+)
