@@ -34,7 +34,8 @@ export async function request(method, path, { token, body, signal } = {}) {
   if ([502, 503, 504].includes(response.status)) throw new Unreachable(`HTTP ${response.status}`);
   const text = await response.text();
   const data = text ? JSON.parse(text) : null;
-  if (!response.ok) throw new ApiError(response.status, data?.detail ?? data ?? response.statusText);
+  if (!response.ok)
+    throw new ApiError(response.status, data?.detail ?? data ?? response.statusText);
   return { status: response.status, data, headers: response.headers };
 }
 

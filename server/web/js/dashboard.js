@@ -116,14 +116,20 @@ async function refreshSessions() {
     pick.className = "secondary";
     pick.textContent = s.id.slice(0, 8);
     pick.setAttribute("aria-label", `Show plots for session ${s.id}`);
-    pick.addEventListener("click", () => { selectedSession = s.id; refreshSessions(); });
+    pick.addEventListener("click", () => {
+      selectedSession = s.id;
+      refreshSessions();
+    });
     id.append(pick);
     const cov = s.metrics.coverage_by_episode;
     const si = s.metrics.si;
     const last = si.length ? si[si.length - 1] : null;
     tr.dataset.session = s.id;
     tr.append(
-      id, cell(s.status), cell(`${s.answered} / ${s.budget}`), cell(s.controller),
+      id,
+      cell(s.status),
+      cell(`${s.answered} / ${s.budget}`),
+      cell(s.controller),
       cell(cov.length ? cov[cov.length - 1].toFixed(2) : "—"),
       cell(last ? `${last.estimate.toFixed(3)} / ${last.error?.toFixed(3) ?? "?"}` : "—"),
     );
@@ -161,8 +167,10 @@ function main() {
       await login($("token").value.trim());
     } catch (err) {
       token = null;
-      $("login-error").textContent = err instanceof ApiError && err.status === 401
-        ? "That token was not accepted." : `Could not log in: ${err.message}`;
+      $("login-error").textContent =
+        err instanceof ApiError && err.status === 401
+          ? "That token was not accepted."
+          : `Could not log in: ${err.message}`;
     }
   });
   $("logout").addEventListener("click", () => {
@@ -184,16 +192,22 @@ function main() {
       form.reset();
       await selectStudy(data);
     } catch (err) {
-      const errors = err instanceof ApiError && err.status === 422
-        ? fieldErrors(err.detail) : { _: err.message };
+      const errors =
+        err instanceof ApiError && err.status === 422
+          ? fieldErrors(err.detail)
+          : { _: err.message };
       for (const [field, message] of Object.entries(errors)) {
-        const slot = form.querySelector(`[data-for="${field}"]`) || form.querySelector('[data-for="_"]');
+        const slot =
+          form.querySelector(`[data-for="${field}"]`) || form.querySelector('[data-for="_"]');
         slot.textContent = message;
       }
     }
   });
   if (token) {
-    login(token).catch(() => { sessionStorage.removeItem(TOKEN_KEY); token = null; });
+    login(token).catch(() => {
+      sessionStorage.removeItem(TOKEN_KEY);
+      token = null;
+    });
   }
 }
 

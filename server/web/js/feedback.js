@@ -3,7 +3,7 @@
 import { renderGrid } from "./grid.js";
 import { bindKeys, unbindKeys } from "./keys.js";
 
-const KEYS = { ArrowRight: "1", "+": "1", ArrowDown: "0", "0": "0", ArrowLeft: "-1", "-": "-1" };
+const KEYS = { ArrowRight: "1", "+": "1", ArrowDown: "0", 0: "0", ArrowLeft: "-1", "-": "-1" };
 
 export class FeedbackView {
   constructor() {

@@ -28,27 +28,48 @@ export function renderGrid(container, view) {
   for (let r = 0; r < rows; r++) {
     for (let c = 0; c < cols; c++) {
       const [x, y] = xy(r, c);
-      svg.append(el("rect", {
-        x, y, width: size, height: size,
-        fill: wiped.has(`${r},${c}`) ? "#6fa8dc" : "#f1ede4",
-        stroke: "#8a94a3", "stroke-width": 1,
-      }));
+      svg.append(
+        el("rect", {
+          x,
+          y,
+          width: size,
+          height: size,
+          fill: wiped.has(`${r},${c}`) ? "#6fa8dc" : "#f1ede4",
+          stroke: "#8a94a3",
+          "stroke-width": 1,
+        }),
+      );
     }
   }
   const [cr, cc] = before.cell;
   const [gx, gy] = xy(goal[0], goal[1]);
-  svg.append(el("rect", {
-    x: gx + 3, y: gy + 3, width: size - 6, height: size - 6, fill: "none",
-    stroke: "#e69138", "stroke-width": 3, "stroke-dasharray": "4 3",
-  }));
+  svg.append(
+    el("rect", {
+      x: gx + 3,
+      y: gy + 3,
+      width: size - 6,
+      height: size - 6,
+      fill: "none",
+      stroke: "#e69138",
+      "stroke-width": 3,
+      "stroke-dasharray": "4 3",
+    }),
+  );
   const [x, y] = xy(cr, cc);
   svg.append(el("circle", { cx: x + size / 2, cy: y + size / 2, r: size / 4, fill: "#1b1f24" }));
   const [dr, dc] = MOVE[move];
   const x2 = x + size / 2 - dc * size * 0.7;
   const y2 = y + size / 2 - dr * size * 0.7;
-  svg.append(el("line", {
-    x1: x + size / 2, y1: y + size / 2, x2, y2, stroke: "#e69138", "stroke-width": 4,
-    "stroke-linecap": "round",
-  }));
+  svg.append(
+    el("line", {
+      x1: x + size / 2,
+      y1: y + size / 2,
+      x2,
+      y2,
+      stroke: "#e69138",
+      "stroke-width": 4,
+      "stroke-linecap": "round",
+    }),
+  );
   container.replaceChildren(svg);
 }

@@ -44,7 +44,10 @@ export class Outbox {
       if (!items.length) break;
       const answer = items[0];
       try {
-        const { data } = await request("POST", "/session/answers", { token: this.token, body: answer });
+        const { data } = await request("POST", "/session/answers", {
+          token: this.token,
+          body: answer,
+        });
         this._remove(answer.answer_id);
         last = data;
         if (offline) {

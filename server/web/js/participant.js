@@ -9,7 +9,9 @@ const $ = (id) => document.getElementById(id);
 const studyId = decodeURIComponent(location.pathname.split("/").filter(Boolean).pop());
 const storeKey = `coachlab.session.${studyId}`;
 
-const offline = (on) => { $("offline").hidden = !on; };
+const offline = (on) => {
+  $("offline").hidden = !on;
+};
 
 function showError(message) {
   const box = $("error");
@@ -74,7 +76,10 @@ async function run(session) {
   const feedback = new FeedbackView();
   const preference = new PreferenceView();
   const views = {
-    waiting(on) { feedback.waiting(on); preference.waiting(on); },
+    waiting(on) {
+      feedback.waiting(on);
+      preference.waiting(on);
+    },
   };
   // Answers given before a reload or an outage go first.
   await outbox.flush();
@@ -107,15 +112,18 @@ async function run(session) {
 function main() {
   const saved = sessionStorage.getItem(storeKey);
   const consent = $("consent");
-  consent.addEventListener("change", () => { $("start").disabled = !consent.checked; });
-  const start = (session) => run(session).catch((err) => {
-    if (err instanceof ApiError && err.status === 401) {
-      sessionStorage.removeItem(storeKey);
-      showError("Your session has expired. Reload the page to start again.");
-    } else {
-      showError(`Something went wrong: ${err.message}`);
-    }
+  consent.addEventListener("change", () => {
+    $("start").disabled = !consent.checked;
   });
+  const start = (session) =>
+    run(session).catch((err) => {
+      if (err instanceof ApiError && err.status === 401) {
+        sessionStorage.removeItem(storeKey);
+        showError("Your session has expired. Reload the page to start again.");
+      } else {
+        showError(`Something went wrong: ${err.message}`);
+      }
+    });
   if (saved) {
     start(JSON.parse(saved));
     return;
@@ -126,9 +134,11 @@ function main() {
       start(await join());
     } catch (err) {
       $("start").disabled = false;
-      showError(err instanceof ApiError && err.status === 404
-        ? "This study does not exist. Check the link you were given."
-        : `Could not join: ${err.message}`);
+      showError(
+        err instanceof ApiError && err.status === 404
+          ? "This study does not exist. Check the link you were given."
+          : `Could not join: ${err.message}`,
+      );
     }
   });
 }

@@ -103,16 +103,23 @@ export class PreferenceView {
     return new Promise((resolve) => {
       const answer = (b) => {
         unbindKeys();
-        const body = b.dataset.kind === "choice"
-          ? { preference: { kind: "choice", clip_id: b.dataset.clip } }
-          : { preference: { kind: b.dataset.kind } };
+        const body =
+          b.dataset.kind === "choice"
+            ? { preference: { kind: "choice", clip_id: b.dataset.clip } }
+            : { preference: { kind: b.dataset.kind } };
         resolve({ body, position: this.videos[0]?.currentTime || 0 });
       };
       for (const b of buttons) b.onclick = () => answer(b);
       bindKeys((key) => {
         const k = key.toLowerCase();
-        if (k === "r") { this.replay(); return null; }
-        if (k === "s") { this.toggleSlow(); return null; }
+        if (k === "r") {
+          this.replay();
+          return null;
+        }
+        if (k === "s") {
+          this.toggleSlow();
+          return null;
+        }
         if (k === "t") return buttons.find((b) => b.dataset.kind === "tie") || null;
         if (k === "c") return buttons.find((b) => b.dataset.kind === "cant_tell") || null;
         if (n === 2 && key === "ArrowLeft") return buttons[0];
