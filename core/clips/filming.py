@@ -14,7 +14,7 @@ from core.render.camera import CameraLike
 from core.render.decor import GridDecor
 from core.render.encode import ClipWriter, Frame
 from core.render.renderer import ClipRenderer
-from core.sim.envs import CONTACT_MIN_FORCE, TaskEnv
+from core.envs import CONTACT_MIN_FORCE, TaskEnv
 from core.tasks import task_spec
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from core.humans.outcomes import ClipOutcome
 from core.policy.controller import LowLevelController
-from core.sim.envs import TaskEnv
+from core.envs import TaskEnv
 from core.tasks import task_spec
 from core.types import FloatArray
 

@@ -22,7 +22,7 @@ from core.planner.grid import Move
 from core.policy.controller import LowLevelController
 from core.render.encode import Clip
 from core.render.renderer import SERVER_FPS, SERVER_PRESET, ClipRenderer
-from core.sim.envs import TaskEnv
+from core.envs import TaskEnv
 from core.sim.params import DESK_HEIGHT_DEFAULT
 from core.tasks import TASKS, make_env
 from core.types import Task

@@ -29,7 +29,7 @@ from core.planner.abstract_env import (
 )
 from core.planner.flat_baseline import FlatConfig, FlatEpisodeMetrics, FlatWipeTask, train_flat
 from core.planner.hierarchical import HierarchicalConfig, train_hierarchical
-from core.sim.envs import SAFE_MAX_FORCE, WipeEnv
+from core.envs import SAFE_MAX_FORCE, WipeEnv
 
 TARGET_COVERAGE = 0.9
 

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from core.control.stack import ControlStack
-from core.sim.envs import SAFE_MAX_FORCE, wipe_stack_config
+from core.envs import SAFE_MAX_FORCE, wipe_stack_config
 from core.sim.params import DESK_HEIGHT_DEFAULT, WORKSPACE_X, WORKSPACE_Y
 from core.sim.scene import Scene
 

@@ -35,7 +35,7 @@ from core.humans.outcomes import StepOutcome
 from core.humans.registry import make_feedback_teacher
 from core.planner.abstract_env import AbstractEnvConfig, FeedbackTally, ForceStats
 from core.planner.grid import Cell, GridSpec, Move
-from core.sim.envs import CONTACT_MIN_FORCE, WipeEnv
+from core.envs import CONTACT_MIN_FORCE, WipeEnv
 
 FloatArray = NDArray[np.float64]
 

@@ -11,7 +11,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from core.sim.envs import TaskEnv
+from core.envs import TaskEnv
 
 
 class LowLevelController(Protocol):

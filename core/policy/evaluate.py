@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from core.policy.controller import ExpertController, LowLevelController
-from core.sim.envs import TaskEnv
+from core.envs import TaskEnv
 from core.tasks import make_env, phi_range, task_spec
 from core.types import check_task
 

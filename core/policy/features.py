@@ -7,7 +7,7 @@ from collections.abc import Callable
 import numpy as np
 
 from core.control.expert import GRAVITY, ExpertConfig
-from core.sim.envs import PushEnv, WipeEnv
+from core.envs import PushEnv, WipeEnv
 from core.sim.scene import CUBE_SIZE
 from core.sim.tools import PUSHER_RADIUS
 from core.types import FloatArray, Task, check_task

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from core.policy.controller import ExpertController, LowLevelController
 from core.policy.features import policy_features
 from core.policy.network import NumpyMLP, PolicyNet
-from core.sim.envs import TaskEnv
+from core.envs import TaskEnv
 from core.types import Task, check_task
 
 MODELS_ENV_VAR = "COACHLAB_MODELS_DIR"

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from core.sim.envs import CONTACT_MIN_FORCE, SAFE_MAX_FORCE
+from core.envs import CONTACT_MIN_FORCE, SAFE_MAX_FORCE
 
 Rgba = tuple[float, float, float, float]
 Frame = NDArray[np.uint8]

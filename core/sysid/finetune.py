@@ -28,7 +28,7 @@ from core.clips.preference import run_preference_clip
 from core.humans.base import PreferenceAnswer, PreferenceTeacher
 from core.humans.outcomes import ClipOutcome
 from core.policy.controller import LowLevelController
-from core.sim.envs import TaskEnv
+from core.envs import TaskEnv
 from core.sysid.models import SIModel
 from core.sysid.training import FinetuneLoss, finetune_step
 from core.tasks.candidates import CandidateSet

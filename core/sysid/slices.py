@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.policy.controller import LowLevelController
-from core.sim.envs import TaskEnv
+from core.envs import TaskEnv
 from core.tasks import make_env, task_spec
 from core.tasks.candidates import CandidateSet
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from core.humans.outcomes import ClipOutcome
-from core.sim.envs import PushEnv
+from core.envs import PushEnv
 from core.sim.params import check_cube_mass
 from core.sim.scene import Scene
 from core.tasks.candidates import cube_masses

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from core.humans.outcomes import ClipOutcome
-from core.sim.envs import PushEnv, TaskEnv, WipeEnv
+from core.envs import PushEnv, TaskEnv, WipeEnv
 from core.sim.scene import Scene
 from core.tasks.candidates import CandidateSet
 from core.types import Task

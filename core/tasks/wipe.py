@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from core.humans.outcomes import ClipOutcome
-from core.sim.envs import WipeEnv
+from core.envs import WipeEnv
 from core.sim.params import check_desk_height
 from core.sim.scene import Scene
 from core.tasks.candidates import desk_heights

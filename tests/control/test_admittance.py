@@ -7,7 +7,7 @@ import pytest
 
 from core.control.admittance import AdmittanceController, AdmittanceGains
 from core.control.stack import ControlStack
-from core.sim.envs import wipe_stack_config
+from core.envs import wipe_stack_config
 from core.sim.scene import Scene
 from core.sim.ur5e import TORQUE_LIMITS
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.sim.envs import PushEnv, WipeEnv
+from core.envs import PushEnv, WipeEnv
 
 
 def test_tool_contact_fz_matches_scene_wipe() -> None:

@@ -7,9 +7,9 @@ import pytest
 
 from core import pretrain_cli
 from core.policy.learned import load_controller
-from core.policy.tasks import candidates_for, make_env
 from core.sysid.checkpoints import load_osi, load_si
 from core.sysid.slices import rollout_slices
+from core.tasks import candidates_for, make_env
 
 
 def test_cli_registers_the_flags() -> None:

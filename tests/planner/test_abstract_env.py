@@ -16,7 +16,7 @@ from core.planner.abstract_env import (
 )
 from core.planner.grid import Move
 from core.policy.controller import ExpertController, TaskEnv
-from core.sim.envs import CONTACT_MIN_FORCE, SAFE_MAX_FORCE
+from core.envs import CONTACT_MIN_FORCE, SAFE_MAX_FORCE
 
 torch.set_num_threads(1)
 

@@ -23,7 +23,7 @@ from core.planner.flat_baseline import (
     train_flat,
 )
 from core.planner.grid import GridSpec, Move
-from core.sim.envs import SAFE_MAX_FORCE
+from core.envs import SAFE_MAX_FORCE
 
 torch.set_num_threads(1)
 

@@ -13,7 +13,7 @@ from core.planner.grid import GridSpec, GridWorld, Move
 from core.planner.hierarchical import HierarchicalConfig, train_hierarchical
 from core.planner.online import apply_feedback_row, plan_next_move
 from core.planner.policy import SoftmaxPolicy
-from core.sim.envs import SAFE_MAX_FORCE
+from core.envs import SAFE_MAX_FORCE
 
 torch.set_num_threads(1)
 

@@ -6,10 +6,11 @@ import torch
 
 from core.policy.controller import ExpertController, LowLevelController
 from core.policy.evaluate import evaluate_policy
+from core.policy.features import policy_features
 from core.policy.imitation import ImitationConfig, train_policy
 from core.policy.learned import MODELS_ENV_VAR, PolicyController, load_controller, models_dir
 from core.policy.network import NumpyMLP, PolicyNet
-from core.policy.tasks import make_env, policy_features
+from core.tasks import make_env
 
 
 def test_numpy_forward_matches_torch() -> None:

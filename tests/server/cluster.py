@@ -29,6 +29,7 @@ from server.bootstrap import bootstrap, migrate
 from server.db import make_engine, make_session_factory
 from server.models import Answer, Job, ModelVersion, Query, StudySession
 from server.settings import Settings
+from server.statuses import JobKind, JobStatus, SessionStatus
 from tests.support.harness import free_port
 
 TOKEN = "cluster-researcher-token"
@@ -307,7 +308,10 @@ def wait_applied(factory: sessionmaker[Session], timeout: float = 120.0) -> None
             busy = db.scalar(
                 select(func.count())
                 .select_from(Job)
-                .where(Job.status.in_(("queued", "running")), Job.kind != "render")
+                .where(
+                    Job.status.in_((JobStatus.QUEUED, JobStatus.RUNNING)),
+                    Job.kind != JobKind.RENDER,
+                )
             )
         if not pending and not busy:
             return
@@ -352,9 +356,11 @@ def audit(
         for r in runs:
             assert r.error is None and r.complete, r.error
             s = db.get(StudySession, r.session_id)
-            assert s is not None and s.status == "complete" and s.answered == budget
+            assert s is not None and s.status == SessionStatus.COMPLETE and s.answered == budget
             assert len(r.acked) == budget
-        failed = db.scalar(select(func.count()).select_from(Job).where(Job.status == "failed"))
+        failed = db.scalar(
+            select(func.count()).select_from(Job).where(Job.status == JobStatus.FAILED)
+        )
         assert failed == 0, "failed jobs"
         claimers = {
             kind: len(set(db.scalars(select(Job.claimed_by).where(Job.kind == kind))))

@@ -23,6 +23,7 @@ from server.db import transaction
 from server.models import Answer, Job, ModelVersion, utcnow
 from server.services import jobs
 from server.settings import Settings
+from server.statuses import JobStatus
 from server.workers import runner
 from server.workers.runner import Worker
 from tests.server.conftest import Workers, feedback_study
@@ -244,7 +245,7 @@ def test_redelivered_update_is_applied_once(
         db.execute(
             update(Job)
             .where(Job.dedupe_key == f"answer:{body['answer_id']}")
-            .values(status="queued")
+            .values(status=JobStatus.QUEUED)
         )
     workers.drain()
     assert _count(factory, ModelVersion) == versions
@@ -277,7 +278,7 @@ def test_update_crash_rolls_back_and_resumes(
     assert w.run_once()
     with factory() as db:
         job = db.scalar(select(Job).where(Job.dedupe_key == f"answer:{body['answer_id']}"))
-        assert job is not None and job.status == "queued" and job.attempts == 1
+        assert job is not None and job.status == JobStatus.QUEUED and job.attempts == 1
         assert (
             db.scalar(select(ModelVersion).where(ModelVersion.answer_id == body["answer_id"]))
             is None

@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.models import Clip, Job, Query, StudySession
 from server.services.rendering import is_speculative_key, job_lead
+from server.statuses import QueryStatus
 from server.workers.runner import claim_render
 from tests.server.conftest import Workers, feedback_study
 
@@ -73,14 +74,14 @@ def test_feedback_steps_render_ahead_only_branches_an_answer_can_select(
         q = _ready(client, me)
         ahead = _branches(factory, sid, 1)
         # Never the fourth move: at most one branch per feedback value, all speculative.
-        assert 1 <= len(ahead) <= 3 and set(ahead.values()) == {"speculative"}, ahead
+        assert 1 <= len(ahead) <= 3 and set(ahead.values()) == {QueryStatus.SPECULATIVE}, ahead
         clips = _clips(factory, sid)
         _answer(client, me, q, f)
         workers.drain()
         nxt = _ready(client, me)
         assert nxt["seq"] == 1
         after = _branches(factory, sid, 1)
-        chosen = [b for b, s in after.items() if s == "ready"]
+        chosen = [b for b, s in after.items() if s == QueryStatus.READY]
         # The branch this answer selected was one rendered ahead: promoted, not rendered.
         assert len(chosen) == 1 and chosen[0] in ahead, (f, ahead, after)
         assert set(after) == set(ahead)
@@ -104,7 +105,7 @@ def test_interleaved_steps_render_exactly_the_selected_branch(
     _answer(client, me, q, 1)
     workers.drain()
     steps = _branches(factory, sid, 2)
-    assert list(steps.values()) == ["ready"]  # one branch, the one the answer selected
+    assert list(steps.values()) == [QueryStatus.READY]  # one branch, the one the answer selected
     pref = _ready(client, me)
     assert pref["kind"] == "preference" and pref["seq"] == 1
 
@@ -138,7 +139,9 @@ def test_claim_render_takes_needed_work_before_speculative(
     # A session already shown a query goes before one still waiting for its first.
     _, started = _join(client, study["id"])
     with factory() as db, db.begin():
-        db.add(Query(session_id=started, seq=0, kind="feedback", status="ready", branch=0))
+        db.add(
+            Query(session_id=started, seq=0, kind="feedback", status=QueryStatus.READY, branch=0)
+        )
         db.add(Job(kind="render", session_id=sid, dedupe_key=f"fb:{sid}:0:2", payload={}))
         db.add(Job(kind="render", session_id=started, dedupe_key=f"fb:{started}:1:0", payload={}))
     with factory() as db, db.begin():

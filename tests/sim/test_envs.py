@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import core.sim  # noqa: F401  (registers the ids)
-from core.sim.envs import WIPE_GOAL_TOLERANCE, PushEnv, WipeEnv
+import core.envs  # noqa: F401  (registers the ids)
+from core.envs import WIPE_GOAL_TOLERANCE, PushEnv, WipeEnv
 
 
 @pytest.mark.parametrize("env_id", ["CoachLab/Wipe-v0", "CoachLab/Push-v0"])

@@ -3,7 +3,7 @@
 import numpy as np
 from numpy.typing import NDArray
 
-from core.sysid.candidates import CandidateSet, desk_heights
+from core.tasks.candidates import CandidateSet, desk_heights
 
 Data = tuple[NDArray[np.float64], NDArray[np.int64], CandidateSet]
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from core.sysid.candidates import CandidateSet, cube_masses, desk_heights
+from core.tasks.candidates import CandidateSet, cube_masses, desk_heights
 
 
 def test_factories_match_the_paper_grids() -> None:

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from core.sysid.candidates import cube_masses, desk_heights
 from core.sysid.models import HIDDEN, OSIModel, SIModel, mlp_trunk
+from core.tasks.candidates import cube_masses, desk_heights
 
 
 def test_trunk_has_the_paper_widths_and_tanh() -> None:

@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 import torch
 
-from core.sysid.candidates import desk_heights
 from core.sysid.models import OSIModel, SIModel
 from core.sysid.training import (
     FinetuneLoss,
@@ -11,6 +10,7 @@ from core.sysid.training import (
     pretrain_osi,
     pretrain_si,
 )
+from core.tasks.candidates import desk_heights
 from tests.sysid.data import Data
 
 CFG = PretrainConfig(epochs=25, batch_size=64, lr=3e-3)
