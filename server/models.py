@@ -26,6 +26,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 from server.security import new_id
+from server.statuses import JobStatus, SessionStatus
 
 
 def utcnow() -> datetime:
@@ -96,8 +97,8 @@ class StudySession(Base):
     study_id: Mapped[str] = mapped_column(ForeignKey("studies.id"), index=True)
     participant_id: Mapped[str] = mapped_column(ForeignKey("participants.id"))
     token_hash: Mapped[str] = mapped_column(String(64), unique=True)
-    status: Mapped[str] = mapped_column(String(16), default="active")
-    """active | complete"""
+    status: Mapped[str] = mapped_column(String(16), default=SessionStatus.ACTIVE)
+    """A SessionStatus."""
     seed: Mapped[int] = mapped_column(Integer)
     true_phi: Mapped[float | None] = mapped_column(Float)
     """Hidden from participants; exposed to researchers (and the simulator)."""
@@ -136,9 +137,9 @@ class Query(Base):
     branch: Mapped[int] = mapped_column(Integer, default=-1)
     """Feedback: the move (0..3) this query executes; preference: -1."""
     kind: Mapped[str] = mapped_column(String(16))
-    """feedback | preference"""
+    """A QueryKind."""
     status: Mapped[str] = mapped_column(String(16))
-    """speculative | rendering | ready | answered | discarded"""
+    """A QueryStatus."""
     model_version_id: Mapped[int | None] = mapped_column(Integer, index=True)
     """The model version that planned (feedback) or proposed (preference) this query.
     No FK: queries, answers and model versions refer to each other."""
@@ -187,7 +188,7 @@ class Answer(Base):
     query_id: Mapped[str] = mapped_column(ForeignKey("queries.id"), unique=True)
     session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id"), index=True)
     kind: Mapped[str] = mapped_column(String(16))
-    """feedback | choice | tie | cant_tell"""
+    """An AnswerKind."""
     feedback: Mapped[int | None] = mapped_column(Integer)
     choice: Mapped[int | None] = mapped_column(Integer)
     """Position of the chosen clip in the query."""
@@ -213,6 +214,7 @@ class ModelVersion(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id"), index=True)
     kind: Mapped[str] = mapped_column(String(8))
+    """A ModelKind."""
     number: Mapped[int] = mapped_column(Integer)
     parent_id: Mapped[int | None] = mapped_column(ForeignKey("model_versions.id"))
     answer_id: Mapped[str | None] = mapped_column(ForeignKey("answers.id"), unique=True)
@@ -234,10 +236,11 @@ class Job(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     kind: Mapped[str] = mapped_column(String(16))
+    """A JobKind."""
     session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id"), index=True)
     dedupe_key: Mapped[str] = mapped_column(String(200), unique=True)
-    status: Mapped[str] = mapped_column(String(16), default="queued")
-    """queued | running | done | failed"""
+    status: Mapped[str] = mapped_column(String(16), default=JobStatus.QUEUED)
+    """A JobStatus."""
     payload: Mapped[dict[str, Any]] = mapped_column(default=dict)
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     claimed_by: Mapped[str | None] = mapped_column(String(64))

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
+
+from server.statuses import AnswerKind, NextStatus, QueryKind, SessionStatus
 
 Task = Literal["wipe", "push"]
 Mode = Literal["feedback", "preference", "both"]
 PreferenceKind = Literal["choice", "tie", "cant_tell"]
+"""The AnswerKinds of a preference answer (a Literal: the request schema names them)."""
+PREFERENCE_KINDS: tuple[PreferenceKind, ...] = get_args(PreferenceKind)
 AnswerId = Annotated[str, Field(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
 
 
@@ -118,7 +122,7 @@ class JoinPublic(BaseModel):
 class ProgressPublic(BaseModel):
     session_id: str
     study_id: str
-    status: Literal["active", "complete"]
+    status: SessionStatus
     answered: int
     budget: int
     completion_code: str | None
@@ -163,7 +167,7 @@ class PreferenceView(BaseModel):
 class QueryPublic(BaseModel):
     id: str
     seq: int
-    kind: Literal["feedback", "preference"]
+    kind: QueryKind
     clips: list[ClipPublic]
     feedback: FeedbackView | None = None
     preference: PreferenceView | None = None
@@ -172,7 +176,7 @@ class QueryPublic(BaseModel):
 
 
 class NextQueryPublic(BaseModel):
-    status: Literal["ready", "rendering", "complete"]
+    status: NextStatus
     query: QueryPublic | None = None
     retry_after_s: float | None = None
     progress: ProgressPublic
@@ -218,7 +222,7 @@ class AnswerPublic(BaseModel):
     answer_id: str
     query_id: str
     session_id: str
-    kind: Literal["feedback", "choice", "tie", "cant_tell"]
+    kind: AnswerKind
     feedback: int | None
     choice: int | None
     clip_id: str | None
@@ -247,7 +251,7 @@ class SessionMetrics(BaseModel):
 class SessionPublic(BaseModel):
     id: str
     study_id: str
-    status: Literal["active", "complete"]
+    status: SessionStatus
     answered: int
     applied: int
     """Answers whose model update has been applied (equals `answered` once workers catch up)."""
@@ -284,7 +288,7 @@ class QueryTruthPublic(BaseModel):
 
     query_id: str
     session_id: str
-    kind: Literal["feedback", "preference"]
+    kind: QueryKind
     true_phi: float | None
     step: StepTruth | None = None
     clips: list[ClipTruth] = Field(default_factory=list)

@@ -30,6 +30,7 @@ from server.schemas import (
 from server.services import participation
 from server.services.waiting import MAX_WAIT_S, ReadyWaiter
 from server.settings import Settings
+from server.statuses import NextStatus
 
 router = APIRouter(tags=["participant"])
 ERRORS: dict[int | str, dict[str, object]] = {
@@ -81,12 +82,12 @@ async def next_query(
     session, out = await run_unit(settings, db, _next_committed, token, settings)
     # No transaction is open while waiting: the wait holds no lock and no thread.
     if (
-        out.status == "rendering"
+        out.status == NextStatus.RENDERING
         and wait_s > 0
         and await _waiter(request).wait(session.id, session.answered, wait_s)
     ):
         _, out = await run_unit(settings, db, _next_committed, token, settings)
-    if out.status == "rendering":
+    if out.status == NextStatus.RENDERING:
         response.status_code = status.HTTP_202_ACCEPTED
         response.headers["Retry-After"] = str(settings.retry_after_s)
     response.headers["Cache-Control"] = "no-store"

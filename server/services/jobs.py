@@ -13,13 +13,15 @@ from sqlalchemy import and_, insert, or_, select
 from sqlalchemy.orm import Session
 
 from server.models import Job, utcnow
+from server.statuses import JobKind, JobStatus
 
-JOB_KINDS = ("render", "coach", "sysid")
+JOB_KINDS = tuple(JobKind)
 MAX_ATTEMPTS = 3
 
 
 def enqueue(db: Session, kind: str, session_id: str, key: str, payload: dict[str, Any]) -> bool:
-    """Add a job unless one with `key` exists; True if added."""
+    """Add a job unless one with `key` exists; True if added. `kind` is a JobKind (the queue
+    itself takes any kind: its tests queue jobs no worker claims)."""
     if db.scalar(select(Job.id).where(Job.dedupe_key == key)) is not None:
         return False
     db.add(Job(kind=kind, session_id=session_id, dedupe_key=key, payload=payload))
@@ -44,8 +46,8 @@ def claim(db: Session, kind: str, worker_id: str, lease_s: float) -> Job | None:
         .where(
             Job.kind == kind,
             or_(
-                Job.status == "queued",
-                and_(Job.status == "running", Job.claimed_at < _naive_if_needed(db, stale)),
+                Job.status == JobStatus.QUEUED,
+                and_(Job.status == JobStatus.RUNNING, Job.claimed_at < _naive_if_needed(db, stale)),
             ),
         )
         .order_by(Job.id)
@@ -60,7 +62,7 @@ def claim(db: Session, kind: str, worker_id: str, lease_s: float) -> Job | None:
 
 def mark_claimed(db: Session, job: Job, worker_id: str, now: datetime) -> Job:
     """`job` is running under `worker_id` from `now` (one more attempt)."""
-    job.status = "running"
+    job.status = JobStatus.RUNNING
     job.claimed_by = worker_id
     job.claimed_at = now
     job.attempts += 1
@@ -72,11 +74,11 @@ def finish(job: Job, error: str | None = None) -> None:
     """Mark done, or failed after MAX_ATTEMPTS (else back to the queue)."""
     job.finished_at = utcnow()
     if error is None:
-        job.status = "done"
+        job.status = JobStatus.DONE
         job.error = None
     else:
         job.error = error[-2000:]
-        job.status = "failed" if job.attempts >= MAX_ATTEMPTS else "queued"
+        job.status = JobStatus.FAILED if job.attempts >= MAX_ATTEMPTS else JobStatus.QUEUED
 
 
 def _naive_if_needed(db: Session, t: datetime) -> datetime:

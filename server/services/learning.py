@@ -30,9 +30,17 @@ from server.services.sim import npy_bytes, npy_load
 from server.services.streams import seq_of, stream_budget
 from server.services.studies import candidate_values, default_clip_ticks, study_config
 from server.settings import Settings
+from server.statuses import (
+    AnswerKind,
+    JobKind,
+    JobOp,
+    ModelKind,
+    QueryKind,
+    QueryStatus,
+)
 
 
-def latest_version(db: Session, session_id: str, kind: str) -> ModelVersion | None:
+def latest_version(db: Session, session_id: str, kind: ModelKind) -> ModelVersion | None:
     return db.scalar(
         select(ModelVersion)
         .where(ModelVersion.session_id == session_id, ModelVersion.kind == kind)
@@ -44,7 +52,7 @@ def latest_version(db: Session, session_id: str, kind: str) -> ModelVersion | No
 def _new_version(
     db: Session,
     session: StudySession,
-    kind: str,
+    kind: ModelKind,
     parent: ModelVersion | None,
     answer: Answer | None,
     **fields: Any,
@@ -85,10 +93,10 @@ def _plan(
     """Pick the move of feedback query `index` by sampling π_abstract(θ of `mv`) at `state`,
     and make that query: the pre-rendered speculative branch if there, else 'rendering'."""
     cfg = study_config(session.study)
-    if index >= stream_budget(cfg.mode, "feedback", cfg.budget):
+    if index >= stream_budget(cfg.mode, QueryKind.FEEDBACK, cfg.budget):
         return None
     move = planned_move(session, SoftmaxPolicy.from_dict(mv.params["policy"]), index, state)
-    seq = seq_of(cfg.mode, "feedback", index)
+    seq = seq_of(cfg.mode, QueryKind.FEEDBACK, index)
     siblings = db.scalars(
         select(Query).where(Query.session_id == session.id, Query.seq == seq)
     ).all()
@@ -96,16 +104,16 @@ def _plan(
     for q in siblings:
         if q.branch == move:
             chosen = q
-        elif q.status == "speculative":
-            q.status = "discarded"
+        elif q.status == QueryStatus.SPECULATIVE:
+            q.status = QueryStatus.DISCARDED
     now = utcnow()
     if chosen is None:
         chosen = Query(
             session_id=session.id,
             seq=seq,
             branch=move,
-            kind="feedback",
-            status="rendering",
+            kind=QueryKind.FEEDBACK,
+            status=QueryStatus.RENDERING,
             model_version_id=mv.id,
             payload={"index": index},
             truth={},
@@ -114,25 +122,25 @@ def _plan(
         db.flush()
         jobs.enqueue(
             db,
-            "render",
+            JobKind.RENDER,
             session.id,
             f"fb:{session.id}:{seq}:{move}",
-            {"op": "feedback", "index": index},
+            {"op": JobOp.FEEDBACK, "index": index},
         )
         return chosen
     chosen.model_version_id = mv.id
     chosen.payload = {**chosen.payload, "planned_state": state}
-    chosen.status = "ready"
+    chosen.status = QueryStatus.READY
     chosen.ready_at = now
     db.flush()
     # The next step's state is known now: render its branches ahead of the answer.
-    if index + 1 < stream_budget(cfg.mode, "feedback", cfg.budget):
+    if index + 1 < stream_budget(cfg.mode, QueryKind.FEEDBACK, cfg.budget):
         jobs.enqueue(
             db,
-            "render",
+            JobKind.RENDER,
             session.id,
-            f"fb:{session.id}:{seq_of(cfg.mode, 'feedback', index + 1)}",
-            {"op": "feedback", "index": index + 1},
+            f"fb:{session.id}:{seq_of(cfg.mode, QueryKind.FEEDBACK, index + 1)}",
+            {"op": JobOp.FEEDBACK, "index": index + 1},
         )
     return chosen
 
@@ -172,7 +180,7 @@ def likely_moves(
     come first, then the one of the feedback that `prev`'s visible outcome suggests
     (a step into an unwiped cell is mostly encouraged, a bump or a revisit discouraged).
     The render worker renders speculative branches in this order and no others."""
-    mv = latest_version(db, session.id, "coach")
+    mv = latest_version(db, session.id, ModelKind.COACH)
     if mv is None:
         return [0, 1, 2, 3]
     policy = SoftmaxPolicy.from_dict(mv.params["policy"])
@@ -216,13 +224,15 @@ def coach_job(db: Session, job: Job, settings: Settings) -> None:
     assert session is not None
     spec, steps = _grid(session)
     op = job.payload["op"]
-    if op == "init":
-        if latest_version(db, session.id, "coach") is not None:
+    if op == JobOp.INIT:
+        if latest_version(db, session.id, ModelKind.COACH) is not None:
             return
         n_states = GridWorld(spec, (0, 0), steps).n_states
         cc = _coach_cfg(session)
         policy = SoftmaxPolicy(n_states, temperature=cc.temperature)
-        mv = _new_version(db, session, "coach", None, None, params={"policy": policy.to_dict()})
+        mv = _new_version(
+            db, session, ModelKind.COACH, None, None, params={"policy": policy.to_dict()}
+        )
         _plan(db, session, mv, 0, GridWorld(spec, (0, 0), steps).reset())
         return
     answer = db.get(Answer, job.payload["answer_id"])
@@ -231,7 +241,7 @@ def coach_job(db: Session, job: Job, settings: Settings) -> None:
         return  # applied already (a re-delivered job): exactly once
     q = db.get(Query, answer.query_id)
     assert q is not None and answer.feedback is not None
-    parent = latest_version(db, session.id, "coach")
+    parent = latest_version(db, session.id, ModelKind.COACH)
     assert parent is not None
     cc = _coach_cfg(session)
     policy, trace = _coach_step(session, parent, q, answer.feedback)
@@ -239,7 +249,7 @@ def coach_job(db: Session, job: Job, settings: Settings) -> None:
     params: dict[str, Any] = {"policy": policy.to_dict()}
     if cc.trace_decay > 0:
         params["trace"] = trace.tolist()
-    mv = _new_version(db, session, "coach", parent, answer, params=params)
+    mv = _new_version(db, session, ModelKind.COACH, parent, answer, params=params)
     st = dict(session.state or {})
     st["current_coverage"] = row["after"]["coverage"]
     if row["done"]:
@@ -301,7 +311,7 @@ def _estimate(model: SIModel, session: StudySession) -> tuple[float, list[float]
 
 def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -> Query | None:
     cfg = study_config(session.study)
-    if index >= stream_budget(cfg.mode, "preference", cfg.budget):
+    if index >= stream_budget(cfg.mode, QueryKind.PREFERENCE, cfg.budget):
         return None
     rng = np.random.default_rng([session.seed, 13, index])
     k = len(candidate_values(cfg))
@@ -312,13 +322,13 @@ def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -
         shown = [
             int(i) for i in rng.choice(k, size=cfg.n_way, replace=False, p=probs / probs.sum())
         ]
-    seq = seq_of(cfg.mode, "preference", index)
+    seq = seq_of(cfg.mode, QueryKind.PREFERENCE, index)
     q = Query(
         session_id=session.id,
         seq=seq,
         branch=-1,
-        kind="preference",
-        status="rendering",
+        kind=QueryKind.PREFERENCE,
+        status=QueryStatus.RENDERING,
         model_version_id=mv.id,
         payload={
             "index": index,
@@ -333,10 +343,10 @@ def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -
     for pos in range(cfg.n_way):  # one job per clip: render workers share a query
         jobs.enqueue(
             db,
-            "render",
+            JobKind.RENDER,
             session.id,
             f"pref:{q.id}:{pos}",
-            {"op": "preference", "query_id": q.id, "position": pos},
+            {"op": JobOp.PREFERENCE, "query_id": q.id, "position": pos},
         )
     return q
 
@@ -350,8 +360,8 @@ def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> 
     task = check_task(cfg.task)
     cands = _candidates(session)
     op = job.payload["op"]
-    if op == "init":
-        if latest_version(db, session.id, "si") is not None:
+    if op == JobOp.INIT:
+        if latest_version(db, session.id, ModelKind.SI) is not None:
             return
         # The session's own slices: one whole episode in the true env, the controller
         # believing the prior (the middle of Φ), as Fig 5's sessions (core.sysid.slices.
@@ -365,7 +375,7 @@ def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> 
         mv = _new_version(
             db,
             session,
-            "si",
+            ModelKind.SI,
             None,
             None,
             weights=si_checkpoint(model),
@@ -381,13 +391,13 @@ def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> 
         return
     q = db.get(Query, answer.query_id)
     assert q is not None and q.slices is not None
-    parent = latest_version(db, session.id, "si")
+    parent = latest_version(db, session.id, ModelKind.SI)
     assert parent is not None and parent.weights is not None
     model = si_from_bytes(parent.weights)
     pa = (
         PreferenceAnswer.choose(answer.choice)
-        if answer.kind == "choice" and answer.choice is not None
-        else PreferenceAnswer("tie" if answer.kind == "tie" else "cant_tell")
+        if answer.kind == AnswerKind.CHOICE and answer.choice is not None
+        else PreferenceAnswer("tie" if answer.kind == AnswerKind.TIE else "cant_tell")
     )
     # As core's PreferenceSession: update on the session's own slices (its probe rollout in
     # the true env), the same slices its estimate is read from.
@@ -406,7 +416,7 @@ def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> 
     mv = _new_version(
         db,
         session,
-        "si",
+        ModelKind.SI,
         parent,
         answer,
         weights=si_checkpoint(model) if loss is not None else parent.weights,

@@ -16,6 +16,7 @@ from sqlalchemy.orm import Session, lazyload
 
 from server.models import Answer, ModelVersion, Participant, Query, Study, StudySession, utcnow
 from server.schemas import (
+    PREFERENCE_KINDS,
     AnswerCreate,
     AnswerPublic,
     ClipPublic,
@@ -32,6 +33,16 @@ from server.security import hash_token, new_token
 from server.services import jobs
 from server.services.streams import kinds
 from server.services.studies import candidate_values, session_config, study_config
+from server.statuses import (
+    CONTROLLER_PENDING,
+    AnswerKind,
+    JobOp,
+    NextStatus,
+    QueryKind,
+    QueryStatus,
+    SessionStatus,
+    update_worker,
+)
 
 
 class AnswerRejected(Exception):
@@ -67,14 +78,14 @@ def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
         token_hash=hash_token(token),
         seed=seed,
         true_phi=true_phi,
-        controller="pending",
+        controller=CONTROLLER_PENDING,
         state={"coverage_by_episode": [], "episode": 0, "current_coverage": None, "si": []},
     )
     db.add(session)
     db.flush()
     for kind in kinds(cfg.mode):
-        worker = "coach" if kind == "feedback" else "sysid"
-        jobs.enqueue(db, worker, session.id, f"init:{kind}:{session.id}", {"op": "init"})
+        key = f"init:{kind}:{session.id}"
+        jobs.enqueue(db, update_worker(kind), session.id, key, {"op": JobOp.INIT})
     return JoinPublic(
         session_id=session.id,
         token=token,
@@ -91,7 +102,7 @@ def progress(session: StudySession) -> ProgressPublic:
     return ProgressPublic(
         session_id=session.id,
         study_id=session.study_id,
-        status="complete" if session.status == "complete" else "active",
+        status=SessionStatus(session.status),
         answered=session.answered,
         budget=cfg.budget,
         completion_code=session.completion_code,
@@ -122,12 +133,12 @@ def query_public(db: Session, q: Query) -> QueryPublic:
     out = QueryPublic(
         id=q.id,
         seq=q.seq,
-        kind="feedback" if q.kind == "feedback" else "preference",
+        kind=QueryKind(q.kind),
         clips=clips,
         model_version=mv.number if mv else None,
     )
     p: dict[str, Any] = q.payload
-    if q.kind == "feedback":
+    if q.kind == QueryKind.FEEDBACK:
         row = p.get("row", {})
         out.feedback = FeedbackView(
             rows=p["rows"],
@@ -140,61 +151,63 @@ def query_public(db: Session, q: Query) -> QueryPublic:
             after=GridCellsView(**{k: row.get("after", {}).get(k, []) for k in ("cell", "wiped")}),
         )
     else:
-        out.preference = PreferenceView(n=len(clips), allowed=["choice", "tie", "cant_tell"])
+        out.preference = PreferenceView(n=len(clips), allowed=list(PREFERENCE_KINDS))
     return out
 
 
 def next_query(db: Session, session: StudySession, retry_after_s: float) -> NextQueryPublic:
     prog = progress(session)
-    if session.status == "complete":
-        return NextQueryPublic(status="complete", progress=prog)
+    if session.status == SessionStatus.COMPLETE:
+        return NextQueryPublic(status=NextStatus.COMPLETE, progress=prog)
     q = db.scalar(
         select(Query)
         .where(
             Query.session_id == session.id,
-            Query.status.in_(("ready", "rendering")),
+            Query.status.in_((QueryStatus.READY, QueryStatus.RENDERING)),
         )
         .order_by(Query.seq)
         .limit(1)
     )
     expected_seq = session.answered  # queries are answered strictly in seq order
-    if q is None or q.status != "ready" or q.seq != expected_seq:
-        return NextQueryPublic(status="rendering", retry_after_s=retry_after_s, progress=prog)
+    if q is None or q.status != QueryStatus.READY or q.seq != expected_seq:
+        return NextQueryPublic(
+            status=NextStatus.RENDERING, retry_after_s=retry_after_s, progress=prog
+        )
     if q.served_at is None:
         q.served_at = utcnow()
-    return NextQueryPublic(status="ready", query=query_public(db, q), progress=prog)
+    return NextQueryPublic(status=NextStatus.READY, query=query_public(db, q), progress=prog)
 
 
 @dataclass
 class _Parsed:
-    kind: str
+    kind: AnswerKind
     feedback: int | None
     choice: int | None
     clip_id: str | None
 
 
 def _parse(q: Query, body: AnswerCreate) -> _Parsed:
-    if q.kind == "feedback":
+    if q.kind == QueryKind.FEEDBACK:
         if body.feedback is None:
             raise AnswerRejected(
                 422,
                 f"query {q.id} is a feedback step: give 'feedback' in "
                 "{-1, 0, 1}, not a preference",
             )
-        return _Parsed("feedback", body.feedback, None, None)
+        return _Parsed(AnswerKind.FEEDBACK, body.feedback, None, None)
     if body.preference is None:
         raise AnswerRejected(
             422, f"query {q.id} is a preference: give 'preference', not 'feedback'"
         )
     pref = body.preference
-    if pref.kind != "choice":
-        return _Parsed(pref.kind, None, None, None)
+    if pref.kind != AnswerKind.CHOICE:
+        return _Parsed(AnswerKind(pref.kind), None, None, None)
     ids = [c.id for c in q.clips]
     if pref.clip_id not in ids:
         raise AnswerRejected(
             422, f"clip {pref.clip_id!r} is not in query {q.id} (its clips: {', '.join(ids)})"
         )
-    return _Parsed("choice", None, ids.index(pref.clip_id), pref.clip_id)
+    return _Parsed(AnswerKind.CHOICE, None, ids.index(pref.clip_id), pref.clip_id)
 
 
 def _answer_public(
@@ -204,7 +217,7 @@ def _answer_public(
         answer_id=a.id,
         query_id=a.query_id,
         session_id=a.session_id,
-        kind=a.kind,  # type: ignore[arg-type]
+        kind=AnswerKind(a.kind),
         feedback=a.feedback,
         choice=a.choice,
         clip_id=a.clip_id,
@@ -261,7 +274,7 @@ def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPubl
         raise AnswerRejected(
             409, f"answer id {body.answer_id!r} was already used{where}; send a fresh id"
         )
-    if q.status != "ready" or q.served_at is None:
+    if q.status != QueryStatus.READY or q.served_at is None:
         raise AnswerRejected(409, f"query {q.id} is not open for answers (status {q.status})")
     now = utcnow()
     fields: dict[str, Any] = {
@@ -282,11 +295,11 @@ def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPubl
     # fraction of the ORM's bookkeeping (synchronize_session keeps `q` and `session`
     # in step). The checks above ran in this transaction, which holds the session's row.
     db.execute(insert(Answer).values(**fields))
-    db.execute(update(Query).where(Query.id == q.id).values(status="answered"))
+    db.execute(update(Query).where(Query.id == q.id).values(status=QueryStatus.ANSWERED))
     done: dict[str, Any] = {}
     if session.answered + 1 >= session_config(session).budget:
         done = {
-            "status": "complete",
+            "status": SessionStatus.COMPLETE,
             "completed_at": now,
             "completion_code": secrets.token_hex(4).upper(),
         }
@@ -295,7 +308,7 @@ def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPubl
         .where(StudySession.id == session.id)
         .values(answered=session.answered + 1, **done)
     )
-    worker = "coach" if q.kind == "feedback" else "sysid"
+    worker = update_worker(q.kind)
     # The key holds the answer id, new by the checks above: no lookup needed (the unique
     # constraint on the key still refuses a duplicate).
     jobs.enqueue_new(
@@ -303,7 +316,7 @@ def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPubl
         worker,
         session.id,
         f"answer:{body.answer_id}",
-        {"op": "answer", "answer_id": body.answer_id},
+        {"op": JobOp.ANSWER, "answer_id": body.answer_id},
     )
     a = Answer(**fields)  # not added: the row is written above; this shapes the reply
     return _answer_public(a, session, False, version_before)

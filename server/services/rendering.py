@@ -22,8 +22,15 @@ from server.services.learning import likely_moves
 from server.services.sim import FeedbackGrid, FeedbackSimulator, PreferenceClip, PreferenceSimulator
 from server.services.streams import seq_of, stream_budget
 from server.services.studies import candidate_values, study_config
-
-DECIDED = ("rendering", "ready", "answered")
+from server.statuses import (
+    CONTROLLER_PENDING,
+    DECIDED,
+    SHOWN,
+    JobKind,
+    JobOp,
+    QueryKind,
+    QueryStatus,
+)
 
 
 def _clip_row(
@@ -92,10 +99,10 @@ def render_feedback(
     with transaction(factory) as db:
         session = db.get(StudySession, job.session_id)
         assert session is not None
-        if session.controller == "pending":
+        if session.controller == CONTROLLER_PENDING:
             session.controller = controller_label
         cfg = study_config(session.study)
-        seq = seq_of(cfg.mode, "feedback", index)
+        seq = seq_of(cfg.mode, QueryKind.FEEDBACK, index)
         grid = feedback_grid(session)
         base = {"index": index, "rows": cfg.grid_rows, "cols": cfg.grid_cols}
         from_state: bytes | None = None
@@ -106,8 +113,8 @@ def render_feedback(
             prev = db.scalar(
                 select(Query).where(
                     Query.session_id == session.id,
-                    Query.seq == seq_of(cfg.mode, "feedback", index - 1),
-                    Query.status.in_(("ready", "answered")),
+                    Query.seq == seq_of(cfg.mode, QueryKind.FEEDBACK, index - 1),
+                    Query.status.in_(SHOWN),
                 )
             )
             if prev is None:
@@ -121,16 +128,17 @@ def render_feedback(
                     int(prev.payload["step_index"]) + 1,
                 )
                 from_state = prev.sim_state
-        ahead = index > 0 and seq == seq_of(cfg.mode, "feedback", index - 1) + 1
+        ahead = index > 0 and seq == seq_of(cfg.mode, QueryKind.FEEDBACK, index - 1) + 1
         seed = session.seed
         session_id = session.id
         siblings = db.scalars(
             select(Query).where(Query.session_id == session_id, Query.seq == seq)
         ).all()
-        if any(q.status in ("ready", "answered") for q in siblings):
+        if any(q.status in SHOWN for q in siblings):
             return
-        waiting = [q.branch for q in siblings if q.status == "rendering"]
-        have = {q.branch for q in siblings if q.status in ("speculative", "discarded")}
+        waiting = [q.branch for q in siblings if q.status == QueryStatus.RENDERING]
+        undecided = (QueryStatus.SPECULATIVE, QueryStatus.DISCARDED)
+        have = {q.branch for q in siblings if q.status in undecided}
     if not waiting and not ahead:
         return
     state = from_state if from_state is not None else sim.initial_state(grid, seed + episode)
@@ -163,7 +171,7 @@ def render_feedback(
                 Query.session_id == session_id, Query.seq == seq, Query.branch == move
             )
         )
-        if row is not None and row.status != "rendering":
+        if row is not None and row.status != QueryStatus.RENDERING:
             return
         others_decided = db.scalar(
             select(Query.id).where(
@@ -178,8 +186,8 @@ def render_feedback(
                 session_id=session_id,
                 seq=seq,
                 branch=move,
-                kind="feedback",
-                status="discarded" if others_decided else "speculative",
+                kind=QueryKind.FEEDBACK,
+                status=QueryStatus.DISCARDED if others_decided else QueryStatus.SPECULATIVE,
             )
             db.add(row)
             promote = False
@@ -203,25 +211,27 @@ def render_feedback(
             )
         )
         if promote:
-            row.status = "ready"
+            row.status = QueryStatus.READY
             row.ready_at = utcnow()
-            nxt = seq_of(cfg.mode, "feedback", index + 1)
+            nxt = seq_of(cfg.mode, QueryKind.FEEDBACK, index + 1)
             # Render ahead only a step that directly follows this one (see the docstring).
-            if nxt == seq + 1 and index + 1 < stream_budget(cfg.mode, "feedback", cfg.budget):
+            if nxt == seq + 1 and index + 1 < stream_budget(
+                cfg.mode, QueryKind.FEEDBACK, cfg.budget
+            ):
                 jobs.enqueue(
                     db,
-                    "render",
+                    JobKind.RENDER,
                     session_id,
                     f"fb:{session_id}:{nxt}",
-                    {"op": "feedback", "index": index + 1},
+                    {"op": JobOp.FEEDBACK, "index": index + 1},
                 )
         elif not others_decided and len(todo) > 1:
             jobs.enqueue(
                 db,
-                "render",
+                JobKind.RENDER,
                 session_id,
                 f"{SPECULATIVE_PREFIX}{session_id}:{seq}:{len(have) + 1}",
-                {"op": "feedback", "index": index},
+                {"op": JobOp.FEEDBACK, "index": index},
             )
 
 
@@ -234,11 +244,11 @@ def render_preference(
     with transaction(factory) as db:
         q = db.get(Query, job.payload["query_id"])
         assert q is not None
-        if q.status != "rendering":
+        if q.status != QueryStatus.RENDERING:
             return
         session = db.get(StudySession, q.session_id)
         assert session is not None and session.true_phi is not None
-        if session.controller == "pending":
+        if session.controller == CONTROLLER_PENDING:
             session.controller = controller_label
         cfg = study_config(session.study)
         values = candidate_values(cfg)
@@ -270,7 +280,7 @@ def _store_preference_clip(
         q = db.get(Query, qid, with_for_update=True)
         assert q is not None
         parts: dict[str, Any] = dict(q.truth.get("parts", {}))
-        if q.status != "rendering" or str(pos) in parts:
+        if q.status != QueryStatus.RENDERING or str(pos) in parts:
             return
         i = shown[pos]
         db.add(_clip_row(q.id, pos, c.clip_path, c.clip_key, c.frames, c.fps, c.width, c.height, i))
@@ -292,5 +302,5 @@ def _store_preference_clip(
         q.slices = npy_bytes(
             np.concatenate([npy_load(base64.b64decode(d["slices"])) for d in ordered])
         )
-        q.status = "ready"
+        q.status = QueryStatus.READY
         q.ready_at = utcnow()

@@ -22,6 +22,7 @@ from server.schemas import (
     StepTruth,
 )
 from server.services.studies import study_config
+from server.statuses import QueryKind, SessionStatus
 
 
 def session_public(s: StudySession) -> SessionPublic:
@@ -39,7 +40,7 @@ def session_public(s: StudySession) -> SessionPublic:
         applied=applied,
         id=s.id,
         study_id=s.study_id,
-        status="complete" if s.status == "complete" else "active",
+        status=SessionStatus(s.status),
         answered=s.answered,
         budget=study_config(s.study).budget,
         controller=s.controller,
@@ -67,10 +68,10 @@ def query_truth(db: Session, s: StudySession, q: Query) -> QueryTruthPublic:
     out = QueryTruthPublic(
         query_id=q.id,
         session_id=s.id,
-        kind=q.kind,  # type: ignore[arg-type]
+        kind=QueryKind(q.kind),
         true_phi=s.true_phi,
     )
-    if q.kind == "feedback" and "step" in q.truth:
+    if q.kind == QueryKind.FEEDBACK and "step" in q.truth:
         out.step = StepTruth(**q.truth["step"])
     for clip, info in zip(q.clips, q.truth.get("clips", []), strict=False):
         out.clips.append(

@@ -20,6 +20,7 @@ from sqlalchemy import select, tuple_
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.models import Query
+from server.statuses import QueryStatus
 
 log = logging.getLogger("coachlab.waiting")
 MAX_WAIT_S = 10.0
@@ -94,7 +95,7 @@ class ReadyWaiter:
         with self.factory() as db:
             rows = db.execute(
                 select(Query.session_id, Query.seq).where(
-                    tuple_(Query.session_id, Query.seq).in_(keys), Query.status == "ready"
+                    tuple_(Query.session_id, Query.seq).in_(keys), Query.status == QueryStatus.READY
                 )
             ).all()
             db.rollback()
@@ -108,9 +109,8 @@ class ReadyWaiter:
         sessions = sorted({s for s, _ in keys})
         marks = ",".join("?" * len(sessions))
         rows = self._conn.execute(
-            f"SELECT session_id, seq FROM queries WHERE status = 'ready' "
-            f"AND session_id IN ({marks})",
-            sessions,
+            f"SELECT session_id, seq FROM queries WHERE status = ? AND session_id IN ({marks})",
+            [QueryStatus.READY, *sessions],
         ).fetchall()
         return {(str(s), int(q)) for s, q in rows} & set(keys)
 

@@ -20,6 +20,7 @@ from server.db import make_engine, make_session_factory, transaction
 from server.models import Job, Query, StudySession, utcnow
 from server.services import jobs
 from server.settings import Settings
+from server.statuses import SHOWN, JobKind, JobOp, JobStatus
 
 log = logging.getLogger("coachlab.worker")
 Handler = Callable[[sessionmaker[Session], Job], None]
@@ -51,8 +52,11 @@ def claim_render(db: Session, worker_id: str, lease_s: float) -> Job | None:
         select(Job, StudySession.answered)
         .join(StudySession, StudySession.id == Job.session_id)
         .where(
-            Job.kind == "render",
-            or_(Job.status == "queued", and_(Job.status == "running", Job.claimed_at < stale)),
+            Job.kind == JobKind.RENDER,
+            or_(
+                Job.status == JobStatus.QUEUED,
+                and_(Job.status == JobStatus.RUNNING, Job.claimed_at < stale),
+            ),
         )
         .order_by(Job.id)
         .limit(CLAIM_WINDOW)
@@ -88,7 +92,7 @@ def claim_render(db: Session, worker_id: str, lease_s: float) -> Job | None:
         fresh -= set(
             db.scalars(
                 select(Query.session_id)
-                .where(Query.session_id.in_(fresh), Query.status.in_(("ready", "answered")))
+                .where(Query.session_id.in_(fresh), Query.status.in_(SHOWN))
                 .distinct()
             )
         )
@@ -132,7 +136,8 @@ class _Peek:
                     self._path, timeout=1.0, isolation_level=None, check_same_thread=False
                 )
             row = self._conn.execute(
-                "SELECT 1 FROM jobs WHERE kind = ? AND status = 'queued' LIMIT 1", (self.kind,)
+                "SELECT 1 FROM jobs WHERE kind = ? AND status = ? LIMIT 1",
+                (self.kind, JobStatus.QUEUED),
             ).fetchone()
         except sqlite3.Error:
             return True  # let the real claim find out
@@ -171,14 +176,14 @@ class Worker:
             return self._controllers[task][0]
 
         self._controller_for = controller_for
-        if self.kind == "render":
+        if self.kind == JobKind.RENDER:
             from server.services.sim import FeedbackSimulator, server_renderer
 
             s = self.settings
             self._renderer = server_renderer(s.clip_root, s.render_width, s.render_height)
             self._feedback = FeedbackSimulator(self._renderer, controller_for("wipe"))
             self._preference = PreferenceSimulator(self._renderer, controller_for)
-        elif self.kind == "sysid":
+        elif self.kind == JobKind.SYSID:
             self._probe = PreferenceSimulator(None, controller_for)
 
     def label(self, task: str) -> str:
@@ -188,7 +193,7 @@ class Worker:
     # -- the loop -----------------------------------------------------------------------
     def run_once(self) -> bool:
         """Claim and process one job; False when there was none."""
-        if self.kind == "render":
+        if self.kind == JobKind.RENDER:
             return self._run_render()
         return self._run_update()
 
@@ -208,7 +213,7 @@ class Worker:
                 # Serialise one session's updates (coach and sysid both write its state):
                 # a row lock on PostgreSQL; SQLite's BEGIN IMMEDIATE already serialises.
                 db.get(StudySession, job.session_id, with_for_update=True)
-                if self.kind == "coach":
+                if self.kind == JobKind.COACH:
                     coach_job(db, job, self.settings)
                 else:
                     sysid_job(db, job, self.settings, self._probe_rollout)
@@ -239,7 +244,7 @@ class Worker:
         beat = _Heartbeat(self.factory, job.id, self.worker_id, self.settings.job_lease_s)
         beat.start()
         try:
-            if job.payload["op"] == "feedback":
+            if job.payload["op"] == JobOp.FEEDBACK:
                 render_feedback(self.factory, job, self._feedback, self.label("wipe"))
             else:
                 task = "push" if self._is_push(job) else "wipe"
@@ -248,7 +253,7 @@ class Worker:
             with transaction(self.factory) as db:
                 fresh = db.get(Job, job.id, with_for_update=True)
                 assert fresh is not None
-                if fresh.claimed_by == self.worker_id and fresh.status == "running":
+                if fresh.claimed_by == self.worker_id and fresh.status == JobStatus.RUNNING:
                     jobs.finish(fresh)
         except Exception:
             beat.stop()
@@ -273,12 +278,12 @@ class Worker:
         with transaction(self.factory) as db:
             job = db.get(Job, job_id)
             if job is not None:
-                job.attempts += 0 if job.status == "running" else 1
+                job.attempts += 0 if job.status == JobStatus.RUNNING else 1
                 jobs.finish(job, error)
 
     def run(self) -> None:
         self._setup()
-        if self.kind == "render":  # pay the cold start (GL context, envs, encoder) now
+        if self.kind == JobKind.RENDER:  # pay the cold start (GL context, envs, encoder) now
             self._preference.warm_up()
         peek = _Peek(self.settings, self.kind)
         last_claim = 0.0
@@ -327,7 +332,7 @@ class _Heartbeat:
                         .where(
                             Job.id == self.job_id,
                             Job.claimed_by == self.worker_id,
-                            Job.status == "running",
+                            Job.status == JobStatus.RUNNING,
                         )
                         .values(claimed_at=utcnow())
                     )
