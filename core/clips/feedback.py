@@ -9,13 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from core.clips.filming import StepCamera
 from core.planner.abstract_env import AbstractEnv, AbstractStep
 from core.planner.grid import Cell, GridSpec, Move
 from core.render.camera import CameraLike
 from core.render.decor import GridDecor
 from core.render.encode import Clip
 from core.render.renderer import ClipRenderer
-from core.clips.filming import StepCamera
 
 WALL_BUMP_S = 0.5
 """A wall bump runs no ticks; its clip holds the still arm for half a second."""

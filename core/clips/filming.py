@@ -9,12 +9,12 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from core.envs import CONTACT_MIN_FORCE, TaskEnv
 from core.planner.grid import GridSpec
 from core.render.camera import CameraLike
 from core.render.decor import GridDecor
 from core.render.encode import ClipWriter, Frame
 from core.render.renderer import ClipRenderer
-from core.envs import CONTACT_MIN_FORCE, TaskEnv
 from core.tasks import task_spec
 
 
@@ -34,13 +34,13 @@ class PreferenceCamera:
             self.ticks += 1
         if info is None or last or self.ticks % self.stride == 0:
             spec = task_spec(env.task)
-            xy = getattr(env, "goal", None) if spec.goal_disc else None
+            xy = getattr(env, "goal", None) if spec.clip.goal_disc else None
             goal = None if xy is None else (float(xy[0]), float(xy[1]))
             self.writer.append(
                 self.renderer.frame(
                     env.scene,
                     goal_xy=goal,
-                    nominal_force=spec.nominal_force(env),
+                    nominal_force=spec.contact.nominal_force(env),
                     camera=spec.camera if self.camera is None else self.camera,
                 )
             )
@@ -69,7 +69,7 @@ class StepCamera:
         frame = self.renderer.frame(
             env.scene,
             grid=self.decor,
-            nominal_force=task_spec(env.task).nominal_force(env),
+            nominal_force=task_spec(env.task).contact.nominal_force(env),
             camera=self.camera,
         )
         self.writer.append(frame)

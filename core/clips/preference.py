@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from core.envs import TaskEnv
 from core.humans.outcomes import ClipOutcome
 from core.policy.controller import LowLevelController
-from core.envs import TaskEnv
 from core.tasks import task_spec
 from core.types import FloatArray
 

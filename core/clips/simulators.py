@@ -17,12 +17,12 @@ from core.clips.feedback import film_planner_step, wiped_cells
 from core.clips.filming import PreferenceCamera
 from core.clips.preference import PreferenceRun, run_preference_clip
 from core.clips.snapshot import restore, snapshot
+from core.envs import TaskEnv
 from core.planner.abstract_env import AbstractEnv, AbstractEnvConfig
 from core.planner.grid import Move
 from core.policy.controller import LowLevelController
 from core.render.encode import Clip
 from core.render.renderer import SERVER_FPS, SERVER_PRESET, ClipRenderer
-from core.envs import TaskEnv
 from core.sim.params import DESK_HEIGHT_DEFAULT
 from core.tasks import TASKS, make_env
 from core.types import Task

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from core.envs import SAFE_MAX_FORCE, WipeEnv
 from core.planner.abstract_env import (
     AbstractEnv,
     AbstractEnvConfig,
@@ -29,7 +30,6 @@ from core.planner.abstract_env import (
 )
 from core.planner.flat_baseline import FlatConfig, FlatEpisodeMetrics, FlatWipeTask, train_flat
 from core.planner.hierarchical import HierarchicalConfig, train_hierarchical
-from core.envs import SAFE_MAX_FORCE, WipeEnv
 
 TARGET_COVERAGE = 0.9
 

@@ -29,13 +29,13 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
+from core.envs import CONTACT_MIN_FORCE, WipeEnv
 from core.humans.base import FeedbackTeacher
 from core.humans.feedback import DelayedFeedback
 from core.humans.outcomes import StepOutcome
 from core.humans.registry import make_feedback_teacher
 from core.planner.abstract_env import AbstractEnvConfig, FeedbackTally, ForceStats
 from core.planner.grid import Cell, GridSpec, Move
-from core.envs import CONTACT_MIN_FORCE, WipeEnv
 
 FloatArray = NDArray[np.float64]
 

@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from core.policy.controller import ExpertController, LowLevelController
 from core.envs import TaskEnv
+from core.policy.controller import ExpertController, LowLevelController
 from core.tasks import make_env, phi_range, task_spec
 from core.types import check_task
 
@@ -41,7 +41,7 @@ def rollout(
     steps = 0
     for steps in range(1, env.max_steps + 1):  # noqa: B007
         obs, _, terminated, truncated, info = env.step(controller.action(env, obs, cond_phi))
-        if spec.presses:
+        if spec.contact.presses:
             touched = touched or info["contact_fraction"] > 0
             contact += info["contact_fraction"]
             in_band += info["in_band_fraction"]
@@ -89,7 +89,7 @@ def evaluate_policy(
         "policy_mean_final_distance": float(np.mean([e.final_distance for e in learned])),
         "expert_mean_final_distance": float(np.mean([e.final_distance for e in expert])),
     }
-    if task_spec(t).presses:
+    if task_spec(t).contact.presses:
         contact = sum(e.contact_samples for e in learned)
         band = sum(e.in_band_samples for e in learned)
         after = sum(e.samples_after_contact for e in learned)

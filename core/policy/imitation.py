@@ -21,9 +21,9 @@ import torch
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from core.envs import TaskEnv
 from core.policy.features import at_stroke_end, policy_features
 from core.policy.network import NumpyMLP, PolicyNet
-from core.envs import TaskEnv
 from core.tasks import make_env, phi_option, phi_range
 from core.types import Task, check_task
 

@@ -16,10 +16,10 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from core.envs import TaskEnv
 from core.policy.controller import ExpertController, LowLevelController
 from core.policy.features import policy_features
 from core.policy.network import NumpyMLP, PolicyNet
-from core.envs import TaskEnv
 from core.types import Task, check_task
 
 MODELS_ENV_VAR = "COACHLAB_MODELS_DIR"

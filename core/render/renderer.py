@@ -67,7 +67,7 @@ def untextured_planes(scene: mujoco.MjvScene) -> None:
 
 def measured_force(scene: Scene) -> float:
     """The tool's contact force now (N): normal (z) for the sponge, magnitude for the pusher."""
-    return task_spec(scene.task).shown_force(scene)
+    return task_spec(scene.task).contact.shown_force(scene)
 
 
 class ClipRenderer:

@@ -25,10 +25,10 @@ import torch
 from numpy.typing import NDArray
 
 from core.clips.preference import run_preference_clip
+from core.envs import TaskEnv
 from core.humans.base import PreferenceAnswer, PreferenceTeacher
 from core.humans.outcomes import ClipOutcome
 from core.policy.controller import LowLevelController
-from core.envs import TaskEnv
 from core.sysid.models import SIModel
 from core.sysid.training import FinetuneLoss, finetune_step
 from core.tasks.candidates import CandidateSet

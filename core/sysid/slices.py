@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from core.policy.controller import LowLevelController
 from core.envs import TaskEnv
+from core.policy.controller import LowLevelController
 from core.tasks import make_env, task_spec
 from core.tasks.candidates import CandidateSet
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.humans.outcomes import ClipOutcome
 from core.envs import PushEnv
+from core.humans.outcomes import ClipOutcome
 from core.sim.params import check_cube_mass
 from core.sim.scene import Scene
 from core.tasks.candidates import cube_masses
-from core.tasks.spec import Info, TaskEnv, TaskSpec
+from core.tasks.spec import ClipSpec, ContactSpec, Info, PhiSpec, TaskEnv, TaskSpec
 
 PUSH_CLIP_TICKS = 200
 """The longest push preference clip (10 s, a whole episode)."""
@@ -65,21 +65,13 @@ class PushClipMeter:
         return ClipOutcome("push", final_distance=self.distance, frame_scores=tuple(self.per_tick))
 
 
+# Push has no nominal press: the force bar shows the pushing force alone.
 PUSH = TaskSpec(
-    name="push",
-    env_class=PushEnv,
-    phi_option="cube_mass",
-    phi_label="cube mass",
-    phi_units="kg",
-    candidates=cube_masses,
-    check_phi=check_cube_mass,
-    clip_ticks=PUSH_CLIP_TICKS,
-    meter=PushClipMeter,
-    goal_disc=False,
-    camera="push",
+    "push",
+    PushEnv,
+    PhiSpec("cube_mass", "cube mass", "kg", cube_masses, check_cube_mass),
+    ClipSpec(PUSH_CLIP_TICKS, PushClipMeter, camera="push", goal_disc=False),
+    ContactSpec(contact_force, lambda env: None, presses=False),
     slice_fields=("tool_pos", "force", "x0", "cube_pos"),
-    presses=False,
     distance_key="cube_distance",
-    shown_force=contact_force,
-    nominal_force=lambda env: None,
 )

@@ -11,8 +11,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from core.humans.outcomes import ClipOutcome
 from core.envs import PushEnv, TaskEnv, WipeEnv
+from core.humans.outcomes import ClipOutcome
 from core.sim.scene import Scene
 from core.tasks.candidates import CandidateSet
 from core.types import Task
@@ -33,40 +33,85 @@ class ClipMeter(Protocol):
 
 
 @dataclass(frozen=True)
+class PhiSpec:
+    """The task's unknown parameter φ."""
+
+    option: str
+    """The `reset` option that sets φ in the env."""
+    label: str
+    """φ in words, for plots and pages."""
+    units: str
+    candidates: Callable[[], CandidateSet]
+    """The SI candidate set Φ."""
+    check: Callable[[float], float]
+    """Returns φ as a float or raises ValueError naming the allowed range."""
+
+
+@dataclass(frozen=True)
+class ClipSpec:
+    """How a preference clip of the task runs and is filmed."""
+
+    ticks: int
+    """The longest clip in 20 Hz ticks; the meter may end it sooner."""
+    meter: Callable[[TaskEnv], ClipMeter]
+    """A fresh `ClipMeter` for a clip that starts from the env's current state."""
+    camera: str
+    """The camera preset the clip is filmed from."""
+    goal_disc: bool
+    """The clip draws the env's `goal` as a disc on the desk (the push target is a
+    marker of the scene itself)."""
+
+
+@dataclass(frozen=True)
+class ContactSpec:
+    """What the tool's contact means for the task."""
+
+    shown_force: Callable[[Scene], float]
+    """The contact force the force bar and the tool's colour show (N)."""
+    nominal_force: Callable[[TaskEnv], float | None]
+    """The force bar's "nominal press" mark (N), or None where there is none."""
+    presses: bool
+    """The tool presses on the desk throughout (wipe): contact and in-band force are
+    part of the task's quality, reported by `core.policy.evaluate`."""
+
+
+@dataclass(frozen=True)
 class TaskSpec:
     """Everything that differs between the tasks above the physics."""
 
     name: Task
     env_class: type[WipeEnv] | type[PushEnv]
-    phi_option: str
-    """The `reset` option that sets φ in the env."""
-    phi_label: str
-    """φ in words, for plots and pages."""
-    phi_units: str
-    candidates: Callable[[], CandidateSet]
-    """The SI candidate set Φ."""
-    check_phi: Callable[[float], float]
-    """Returns φ as a float or raises ValueError naming the allowed range."""
-    clip_ticks: int
-    """The longest preference clip in 20 Hz ticks; `meter` may end it sooner."""
-    meter: Callable[[TaskEnv], ClipMeter]
-    """A fresh `ClipMeter` for a clip that starts from the env's current state."""
-    camera: str
-    """The camera preset preference clips are filmed from."""
-    goal_disc: bool
-    """Preference clips draw the env's `goal` as a disc on the desk (the push target is
-    a marker of the scene itself)."""
+    phi: PhiSpec
+    clip: ClipSpec
+    contact: ContactSpec
     slice_fields: tuple[str, ...]
     """Observation fields a system-ID slice keeps (`core.sysid.slices`)."""
-    presses: bool
-    """The tool presses on the desk throughout (wipe): contact and in-band force are
-    part of the task's quality, reported by `core.policy.evaluate`."""
     distance_key: str
     """The `info` key holding the task's distance to success (m)."""
-    shown_force: Callable[[Scene], float]
-    """The contact force the clip's force bar and tool colour show (N)."""
-    nominal_force: Callable[[TaskEnv], float | None]
-    """The force bar's "nominal press" mark (N), or None where there is none."""
+
+    @property
+    def candidates(self) -> Callable[[], CandidateSet]:
+        return self.phi.candidates
+
+    @property
+    def phi_option(self) -> str:
+        return self.phi.option
+
+    @property
+    def check_phi(self) -> Callable[[float], float]:
+        return self.phi.check
+
+    @property
+    def clip_ticks(self) -> int:
+        return self.clip.ticks
+
+    @property
+    def meter(self) -> Callable[[TaskEnv], ClipMeter]:
+        return self.clip.meter
+
+    @property
+    def camera(self) -> str:
+        return self.clip.camera
 
     def make_env(self, **kwargs: Any) -> TaskEnv:
         """A fresh environment of this task (no rendering unless asked)."""
@@ -74,4 +119,4 @@ class TaskSpec:
 
     def reset_options(self, phi: float, **extra: Any) -> dict[str, Any]:
         """`reset` options that put the env's true φ at `phi`."""
-        return {**extra, self.phi_option: phi}
+        return {**extra, self.phi.option: phi}

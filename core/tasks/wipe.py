@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import math
 
-from core.humans.outcomes import ClipOutcome
 from core.envs import WipeEnv
+from core.humans.outcomes import ClipOutcome
 from core.sim.params import check_desk_height
 from core.sim.scene import Scene
 from core.tasks.candidates import desk_heights
-from core.tasks.spec import Info, TaskEnv, TaskSpec
+from core.tasks.spec import ClipSpec, ContactSpec, Info, PhiSpec, TaskEnv, TaskSpec
 
 WIPE_CLIP_TICKS = 40
 """A wipe preference clip: 2 s of sliding at 20 Hz, whatever happens (the in-band
@@ -58,21 +58,11 @@ class WipeClipMeter:
 
 
 WIPE = TaskSpec(
-    name="wipe",
-    env_class=WipeEnv,
-    phi_option="desk_height",
-    phi_label="desk height",
-    phi_units="m",
-    candidates=desk_heights,
-    check_phi=check_desk_height,
-    clip_ticks=WIPE_CLIP_TICKS,
-    meter=WipeClipMeter,
-    goal_disc=True,
-    camera="side",
+    "wipe",
+    WipeEnv,
+    PhiSpec("desk_height", "desk height", "m", desk_heights, check_desk_height),
+    ClipSpec(WIPE_CLIP_TICKS, WipeClipMeter, camera="side", goal_disc=True),
+    ContactSpec(normal_force, nominal_press_force, presses=True),
     slice_fields=("tool_pos", "force", "x0"),
-    presses=True,
     distance_key="goal_distance",
-    shown_force=normal_force,
-    nominal_force=nominal_press_force,
 )
-__all__ = ["WIPE", "WIPE_CLIP_TICKS", "WipeClipMeter", "nominal_press_force"]

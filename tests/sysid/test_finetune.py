@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import torch
 
+from core.clips import run_preference_clip
 from core.humans.base import PreferenceAnswer
 from core.humans.outcomes import ClipOutcome
 from core.humans.preference import ScriptedPreferenceTeacher
 from core.policy.controller import ExpertController
-from core.clips import run_preference_clip
 from core.sysid.finetune import (
     FinetuneConfig,
     PreferenceSession,
@@ -74,10 +74,11 @@ def test_make_slices_shape_and_check() -> None:
 def test_wipe_clip_scores_peak_at_the_true_height() -> None:
     env = make_env("wipe")
     c = candidates_for("wipe")
-    scores = [
-        run_preference_clip(env, ExpertController(), 0.80, float(v), seed=1, max_ticks=30).outcome.score
+    runs = [
+        run_preference_clip(env, ExpertController(), 0.80, float(v), seed=1, max_ticks=30)
         for v in c.values
     ]
+    scores = [r.outcome.score for r in runs]
     assert int(np.argmax(scores)) == c.index_of(0.80)
     assert scores[c.index_of(0.79)] > scores[c.index_of(0.77)]
 
