@@ -1,8 +1,10 @@
-# `make serve` and `make test` each bootstrap .venv on first use.
+# `make serve` and `make test` each bootstrap .venv on first use (`make lint` and `make test`
+# also node_modules/, for Prettier).
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-dev
+NODE_STAMP := node_modules/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
@@ -14,13 +16,14 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+$(NODE_STAMP): package.json package-lock.json
+	npm ci --no-audit --no-fund
+	touch $(NODE_STAMP)
+
 serve: $(STAMP)
 	$(BIN)/coachlab serve
 
-test: $(STAMP)
-	$(BIN)/ruff check .
-	$(BIN)/ruff format --check .
-	$(BIN)/mypy
+test: lint
 	$(BIN)/pytest -q -n 2
 
 # The repeated kill -9 test at full count (12 kills) on SQLite and PostgreSQL, and the
@@ -30,8 +33,13 @@ test-faults: $(STAMP)
 	  $(BIN)/pytest -q -s tests/server/test_faults.py
 	COACHLAB_FUZZ_EXAMPLES=100 $(BIN)/pytest -q tests/server/test_fuzz.py
 
-lint: $(STAMP)
-	$(BIN)/ruff check . && $(BIN)/ruff format --check . && $(BIN)/mypy
+# Python style and types, dead code ([tool.vulture] in pyproject.toml), web page format.
+lint: $(STAMP) $(NODE_STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+	$(BIN)/vulture
+	npx prettier --check server/web
 
 # The benchmarks in bench/ (not installed: `coachlab bench` finds them next to core/ in
 # this checkout, which the editable install above points at).
@@ -44,4 +52,4 @@ figures: $(STAMP)
 	$(BIN)/coachlab experiment fig6 --out results/fig6
 
 clean:
-	rm -rf $(VENV) results .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) node_modules results .pytest_cache .mypy_cache .ruff_cache
