@@ -88,6 +88,8 @@ def restore(aenv: AbstractEnv, blob: bytes) -> None:
     if abs(scene.desk_height - height) > 1e-12:
         scene.set_desk_height(height)
     mujoco.mj_setState(scene.model, scene.data, z["physics"], _STATE_SPEC)
+    env.goal = np.array(z["goal"], dtype=float)
+    scene.set_goal_marker(env.goal)  # before mj_forward, which places the marker's site
     mujoco.mj_forward(scene.model, scene.data)
     scene.zero_force_sensor()
     stack.q_target[:] = z["q_target"]
@@ -95,8 +97,6 @@ def restore(aenv: AbstractEnv, blob: bytes) -> None:
     stack.x_des[:] = z["x_des"]
     stack.admittance.offset[:] = z["offset"]
     stack.admittance.offset_vel[:] = z["offset_vel"]
-    env.goal = np.array(z["goal"], dtype=float)
-    scene.set_goal_marker(env.goal)
     env.steps = int(z["env_steps"][0])
     aenv.obs = np.array(z["obs"], dtype=float)
     r, c, wiped, steps, revisits, bumps = (int(v) for v in z["grid"])
