@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
+from core.clips import FeedbackGrid, FeedbackSimulator, restore, snapshot, worker_renderer
+from core.policy.controller import ExpertController
+
 
 def test_restored_branches_repeat_exactly(tmp_path: Path) -> None:
-    from core.policy.controller import ExpertController
-    from server.services.sim import FeedbackGrid, FeedbackSimulator, server_renderer
-
-    with server_renderer(tmp_path, 160, 120) as r:
+    with worker_renderer(tmp_path, 160, 120) as r:
         fb = FeedbackSimulator(r, ExpertController())
         grid = FeedbackGrid(3, 3, 9)
         state = fb.initial_state(grid, 0)
@@ -25,11 +25,12 @@ def test_restored_branches_repeat_exactly(tmp_path: Path) -> None:
         assert {k: v for k, v in first.row.items() if k not in drop} == {
             k: v for k, v in again.row.items() if k not in drop
         }
-        assert first.frames == again.frames
+        assert first.clip.n_frames == again.clip.n_frames
+        # The same frames too (content-addressed names): the goal marker and every other
+        # visual of the restored state, not what the other branch left behind.
+        assert first.clip.key == again.clip.key != other.clip.key
         # Restoring a post-state and snapshotting it again round-trips byte for byte.
         aenv = fb.env_for(grid)
-        from server.services.sim import restore, snapshot
-
         restore(aenv, first.post_state)
         assert snapshot(aenv) == first.post_state
         restore(aenv, first.post_state)  # a cached decode is never written through
