@@ -13,27 +13,33 @@ from sqlalchemy import and_, insert, or_, select
 from sqlalchemy.orm import Session
 
 from server.models import Job, utcnow
+from server.services.job_keys import JobKey
 from server.statuses import JobKind, JobStatus
 
 JOB_KINDS = tuple(JobKind)
 MAX_ATTEMPTS = 3
 
 
-def enqueue(db: Session, kind: str, session_id: str, key: str, payload: dict[str, Any]) -> bool:
+def enqueue(db: Session, kind: str, session_id: str, key: JobKey, payload: dict[str, Any]) -> bool:
     """Add a job unless one with `key` exists; True if added. `kind` is a JobKind (the queue
     itself takes any kind: its tests queue jobs no worker claims)."""
-    if db.scalar(select(Job.id).where(Job.dedupe_key == key)) is not None:
+    dedupe_key = key.render()
+    if db.scalar(select(Job.id).where(Job.dedupe_key == dedupe_key)) is not None:
         return False
-    db.add(Job(kind=kind, session_id=session_id, dedupe_key=key, payload=payload))
+    db.add(Job(kind=kind, session_id=session_id, dedupe_key=dedupe_key, payload=payload))
     db.flush()
     return True
 
 
-def enqueue_new(db: Session, kind: str, session_id: str, key: str, payload: dict[str, Any]) -> None:
+def enqueue_new(
+    db: Session, kind: str, session_id: str, key: JobKey, payload: dict[str, Any]
+) -> None:
     """Add a job whose `key` the caller knows is new: one INSERT, no lookup (a duplicate
     key still fails, on the unique index)."""
     db.execute(
-        insert(Job).values(kind=kind, session_id=session_id, dedupe_key=key, payload=payload)
+        insert(Job).values(
+            kind=kind, session_id=session_id, dedupe_key=key.render(), payload=payload
+        )
     )
 
 

@@ -26,6 +26,7 @@ from core.sysid.models import SIModel
 from core.sysid.slices import slice_dim
 from server.models import Answer, Job, ModelVersion, Query, StudySession, utcnow
 from server.services import jobs
+from server.services.job_keys import JobKey
 from server.services.sim import npy_bytes, npy_load
 from server.services.streams import seq_of, stream_budget
 from server.services.studies import candidate_values, default_clip_ticks, study_config
@@ -124,7 +125,7 @@ def _plan(
             db,
             JobKind.RENDER,
             session.id,
-            f"fb:{session.id}:{seq}:{move}",
+            JobKey.feedback_branch(session.id, seq, move),
             {"op": JobOp.FEEDBACK, "index": index},
         )
         return chosen
@@ -139,7 +140,7 @@ def _plan(
             db,
             JobKind.RENDER,
             session.id,
-            f"fb:{session.id}:{seq_of(cfg.mode, QueryKind.FEEDBACK, index + 1)}",
+            JobKey.feedback_ahead(session.id, seq_of(cfg.mode, QueryKind.FEEDBACK, index + 1)),
             {"op": JobOp.FEEDBACK, "index": index + 1},
         )
     return chosen
@@ -345,7 +346,7 @@ def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -
             db,
             JobKind.RENDER,
             session.id,
-            f"pref:{q.id}:{pos}",
+            JobKey.preference_clip(q.id, pos),
             {"op": JobOp.PREFERENCE, "query_id": q.id, "position": pos},
         )
     return q

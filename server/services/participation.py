@@ -31,6 +31,7 @@ from server.schemas import (
 )
 from server.security import hash_token, new_token
 from server.services import jobs
+from server.services.job_keys import JobKey
 from server.services.streams import kinds
 from server.services.studies import candidate_values, session_config, study_config
 from server.statuses import (
@@ -84,7 +85,7 @@ def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
     db.add(session)
     db.flush()
     for kind in kinds(cfg.mode):
-        key = f"init:{kind}:{session.id}"
+        key = JobKey.stream_init(kind, session.id)
         jobs.enqueue(db, update_worker(kind), session.id, key, {"op": JobOp.INIT})
     return JoinPublic(
         session_id=session.id,
@@ -315,7 +316,7 @@ def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPubl
         db,
         worker,
         session.id,
-        f"answer:{body.answer_id}",
+        JobKey.answer(body.answer_id),
         {"op": JobOp.ANSWER, "answer_id": body.answer_id},
     )
     a = Answer(**fields)  # not added: the row is written above; this shapes the reply

@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.db import transaction
 from server.models import Clip, Job, Query, StudySession, utcnow
 from server.services import jobs
+from server.services.job_keys import JobKey
 from server.services.learning import likely_moves
 from server.services.sim import FeedbackGrid, FeedbackSimulator, PreferenceClip, PreferenceSimulator
 from server.services.streams import seq_of, stream_budget
@@ -62,27 +63,6 @@ def feedback_grid(session: StudySession) -> FeedbackGrid:
     steps = cfg.episode_steps or 3 * cfg.grid_rows * cfg.grid_cols
     height = session.true_phi if session.true_phi is not None else 0.81
     return FeedbackGrid(cfg.grid_rows, cfg.grid_cols, steps, float(height))
-
-
-SPECULATIVE_PREFIX = "fbspec:"
-"""Dedupe-key prefix of a speculative branch's continuation job (see `render_feedback`)."""
-
-
-def is_speculative_key(key: str) -> bool:
-    """A render job that only guesses: `fb:<session>:<seq>` (render ahead of the answer)
-    or its continuations; `fb:<session>:<seq>:<move>` and `pref:...` jobs are needed."""
-    return key.startswith(SPECULATIVE_PREFIX) or (key.startswith("fb:") and key.count(":") == 2)
-
-
-def job_lead(key: str, answered: int, pref_seq: dict[str, int]) -> int | None:
-    """How many queries ahead of its participant a render job's query is (0: the one they
-    are waiting for now), or None when the key does not say (its seq is looked up)."""
-    parts = key.split(":")
-    if parts[0] in ("fb", SPECULATIVE_PREFIX[:-1]) and len(parts) >= 3:
-        return int(parts[2]) - answered
-    if parts[0] == "pref" and parts[1] in pref_seq:
-        return pref_seq[parts[1]] - answered
-    return None
 
 
 def render_feedback(
@@ -222,7 +202,7 @@ def render_feedback(
                     db,
                     JobKind.RENDER,
                     session_id,
-                    f"fb:{session_id}:{nxt}",
+                    JobKey.feedback_ahead(session_id, nxt),
                     {"op": JobOp.FEEDBACK, "index": index + 1},
                 )
         elif not others_decided and len(todo) > 1:
@@ -230,7 +210,7 @@ def render_feedback(
                 db,
                 JobKind.RENDER,
                 session_id,
-                f"{SPECULATIVE_PREFIX}{session_id}:{seq}:{len(have) + 1}",
+                JobKey.feedback_more(session_id, seq, len(have) + 1),
                 {"op": JobOp.FEEDBACK, "index": index},
             )
 

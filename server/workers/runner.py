@@ -19,6 +19,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.db import make_engine, make_session_factory, transaction
 from server.models import Job, Query, StudySession, utcnow
 from server.services import jobs
+from server.services.job_keys import JobKey
 from server.settings import Settings
 from server.statuses import SHOWN, JobKind, JobOp, JobStatus
 
@@ -42,8 +43,6 @@ def claim_render(db: Session, worker_id: str, lease_s: float) -> Job | None:
 
     One worker's 0.1-0.3 s clip is the unit of delay: a participant who has answered
     and waits never queues behind work for someone who is still watching a clip."""
-    from server.services.rendering import is_speculative_key, job_lead
-
     now = utcnow()
     stale = now - timedelta(seconds=lease_s)
     if db.get_bind().dialect.name == "sqlite":
@@ -64,7 +63,8 @@ def claim_render(db: Session, worker_id: str, lease_s: float) -> Job | None:
     ).all()
     if not rows:
         return None
-    pref_ids = [j.dedupe_key.split(":")[1] for j, _ in rows if j.dedupe_key.startswith("pref:")]
+    keys = {j.id: _known_key(j.dedupe_key) for j, _ in rows}
+    pref_ids = [k.query_id for k in keys.values() if k is not None and k.query_id is not None]
     pref_seq: dict[str, int] = {}
     if pref_ids:
         pref_seq = {
@@ -99,15 +99,26 @@ def claim_render(db: Session, worker_id: str, lease_s: float) -> Job | None:
 
     def rank(row: Any) -> tuple[bool, bool, int, int]:
         job, answered = row
-        lead = job_lead(job.dedupe_key, int(answered), pref_seq)
+        key = keys[job.id]
+        lead = None if key is None else key.lead(int(answered), pref_seq)
         return (
-            is_speculative_key(job.dedupe_key),
+            key is not None and key.speculative,
             job.session_id in fresh,
             1 << 30 if lead is None else lead,
             job.id,
         )
 
     return jobs.mark_claimed(db, min(rows, key=rank)[0], worker_id, now)
+
+
+def _known_key(dedupe_key: str) -> JobKey | None:
+    """The job's key; None (ranked as needed work, lead unknown) for one this version
+    cannot parse, so a stray row never stops the render queue."""
+    try:
+        return JobKey.parse(dedupe_key)
+    except ValueError:
+        log.warning("render job with an unknown key %r", dedupe_key)
+        return None
 
 
 class _Peek:

@@ -22,6 +22,7 @@ from server.app import create_app
 from server.db import transaction
 from server.models import Answer, Job, ModelVersion, utcnow
 from server.services import jobs
+from server.services.job_keys import JobKey
 from server.settings import Settings
 from server.statuses import JobStatus
 from server.workers import runner
@@ -176,6 +177,11 @@ def test_concurrent_posts_store_one_answer(
         assert n == 1
 
 
+def _probe_key(name: object) -> JobKey:
+    """A key for the queue tests' "probe" jobs, which no worker claims."""
+    return JobKey.answer(f"probe-{name}")
+
+
 def _session_id(client: TestClient, me: dict[str, str]) -> str:
     sid: str = client.get("/api/v1/session", headers=me).json()["session_id"]
     return sid
@@ -188,7 +194,7 @@ def test_claims_are_atomic_under_concurrency(
     sid = _session_id(client, _join(client, study["id"]))
     with transaction(factory) as db:
         for i in range(40):
-            jobs.enqueue(db, "probe", sid, f"probe:{i}", {})
+            jobs.enqueue(db, "probe", sid, _probe_key(i), {})
     claimed: list[int] = []
     lock = threading.Lock()
 
@@ -219,7 +225,7 @@ def test_skip_locked_claims_different_jobs(
     sid = _session_id(client, _join(client, study["id"]))
     with transaction(factory) as db:
         for i in range(3):
-            jobs.enqueue(db, "probe", sid, f"probe:{i}", {})
+            jobs.enqueue(db, "probe", sid, _probe_key(i), {})
     with factory() as a, factory() as b:
         ja = jobs.claim(a, "probe", "a", 60.0)  # held open: its row stays locked
         t0 = time.monotonic()
@@ -305,8 +311,8 @@ def test_render_lease_expires_for_a_dead_worker_only(
     study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()
     sid = _session_id(client, _join(client, study["id"]))
     with transaction(factory) as db:
-        jobs.enqueue(db, "probe", sid, "probe:dead", {})
-        jobs.enqueue(db, "probe", sid, "probe:live", {})
+        jobs.enqueue(db, "probe", sid, _probe_key("dead"), {})
+        jobs.enqueue(db, "probe", sid, _probe_key("live"), {})
     lease = 0.6
     with transaction(factory) as db:
         dead = jobs.claim(db, "probe", "dead-worker", lease)

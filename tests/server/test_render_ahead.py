@@ -13,7 +13,6 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.models import Clip, Job, Query, StudySession
-from server.services.rendering import is_speculative_key, job_lead
 from server.statuses import QueryStatus
 from server.workers.runner import claim_render
 from tests.server.conftest import Workers, feedback_study
@@ -147,13 +146,6 @@ def test_claim_render_takes_needed_work_before_speculative(
     with factory() as db, db.begin():
         job = claim_render(db, "test", 60.0)
         assert job is not None and job.session_id == started
-
-
-def test_job_keys() -> None:
-    assert is_speculative_key("fb:s:3") and is_speculative_key("fbspec:s:3:1")
-    assert not is_speculative_key("fb:s:3:2") and not is_speculative_key("pref:q:0")
-    assert job_lead("fb:s:5:1", 3, {}) == 2 and job_lead("fbspec:s:3:1", 3, {}) == 0
-    assert job_lead("pref:q1:0", 2, {"q1": 3}) == 1 and job_lead("pref:q2:0", 2, {}) is None
 
 
 def test_next_long_polls_until_the_query_is_ready(
