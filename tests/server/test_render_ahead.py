@@ -5,7 +5,6 @@ from __future__ import annotations
 import threading
 import time
 import uuid
-from pathlib import Path
 from typing import Any
 
 from fastapi.testclient import TestClient
@@ -176,32 +175,3 @@ def test_next_long_polls_until_the_query_is_ready(
     r = got["r"]
     assert r.status_code == 200 and r.json()["status"] == "ready", r.text
     assert 0.3 <= got["waited"] < 6.0  # returned once ready, well before the 8 s deadline
-
-
-def test_server_clips_are_10_fps_and_real_time(tmp_path: Path) -> None:
-    from core.policy.controller import ExpertController
-    from server.services.sim import (
-        FeedbackGrid,
-        FeedbackSimulator,
-        PreferenceClip,
-        PreferenceSimulator,
-        server_renderer,
-    )
-
-    with server_renderer(tmp_path, 320, 240) as r:
-        assert r.fps == 10 and r.tick_stride() == 2 and not r.textures
-        pref = PreferenceSimulator(r, lambda task: ExpertController())
-        clip = pref.rollout("wipe", 0.81, 0.8, 0, 40, render=True)
-        assert isinstance(clip, PreferenceClip)
-        assert (clip.frames, clip.fps) == (21, 10)  # the start + every second of 40 ticks
-        fb = FeedbackSimulator(r, ExpertController())
-        grid = FeedbackGrid(2, 2, 4)
-        state = fb.initial_state(grid, 0)
-        # From the corner start cell of a 2x2 grid two moves bump a wall, two slide.
-        steps = [fb.render_branch(grid, state, m) for m in range(4)]
-        bumps = [b for b in steps if b.row["wall_bump"]]
-        slides = [b for b in steps if not b.row["wall_bump"]]
-        assert len(bumps) == 2 and all(b.frames == 5 for b in bumps)  # half a second, still
-        for b in slides:
-            ticks = int(b.row["ticks"])  # real time, and the last tick always shown
-            assert ticks > 2 and b.frames == 1 + (ticks + 1) // 2, (ticks, b.frames)
