@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -25,6 +26,8 @@ from tests.support.harness import free_port, wait_healthy
 ROOT = Path(__file__).resolve().parents[1]
 TOKEN = "packaging-researcher-token"
 PIP = (sys.executable, "-m", "pip")
+PACKAGES = ("coachlab", "core", "server")
+"""What the wheel installs ([tool.setuptools.packages.find] in pyproject.toml)."""
 
 pytestmark = pytest.mark.slow
 
@@ -42,9 +45,16 @@ def _package_data() -> list[str]:
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    # Built from a copy of the sources: no build/ left over in the checkout (a stale
+    # build/lib would ship files deleted since), and no two builds sharing one.
+    src = tmp_path_factory.mktemp("src")
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy2(ROOT / name, src / name)
+    for package in PACKAGES:
+        shutil.copytree(ROOT / package, src / package, ignore=shutil.ignore_patterns("__pycache__"))
     out = tmp_path_factory.mktemp("wheel")
     subprocess.run(
-        [*PIP, "wheel", "--no-deps", "--no-build-isolation", "--quiet", "-w", str(out), str(ROOT)],
+        [*PIP, "wheel", "--no-deps", "--no-build-isolation", "--quiet", "-w", str(out), str(src)],
         check=True,
         cwd=out,
     )
@@ -98,7 +108,8 @@ def test_wheel_holds_the_pages_and_the_migration_template(wheel: Path) -> None:
     assert any(name.startswith("server/web/js/") for name in wanted)
     names = set(zipfile.ZipFile(wheel).namelist())
     assert [n for n in wanted if n not in names] == []
-    assert not any(n.startswith(("bench/", "tests/")) for n in names)
+    tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
+    assert tops == set(PACKAGES)
 
 
 def test_installed_wheel_imports_from_its_venv(venv: Path, tmp_path: Path) -> None:
