@@ -69,7 +69,7 @@ class PushClipMeter:
 PUSH = TaskSpec(
     "push",
     PushEnv,
-    PhiSpec("cube_mass", "cube mass", "kg", cube_masses, check_cube_mass),
+    PhiSpec("cube_mass", cube_masses, check_cube_mass),
     ClipSpec(PUSH_CLIP_TICKS, PushClipMeter, camera="push", goal_disc=False),
     ContactSpec(contact_force, lambda env: None, presses=False),
     slice_fields=("tool_pos", "force", "x0", "cube_pos"),

@@ -38,9 +38,6 @@ class PhiSpec:
 
     option: str
     """The `reset` option that sets φ in the env."""
-    label: str
-    """φ in words, for plots and pages."""
-    units: str
     candidates: Callable[[], CandidateSet]
     """The SI candidate set Φ."""
     check: Callable[[float], float]

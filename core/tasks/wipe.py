@@ -60,7 +60,7 @@ class WipeClipMeter:
 WIPE = TaskSpec(
     "wipe",
     WipeEnv,
-    PhiSpec("desk_height", "desk height", "m", desk_heights, check_desk_height),
+    PhiSpec("desk_height", desk_heights, check_desk_height),
     ClipSpec(WIPE_CLIP_TICKS, WipeClipMeter, camera="side", goal_disc=True),
     ContactSpec(normal_force, nominal_press_force, presses=True),
     slice_fields=("tool_pos", "force", "x0"),
