@@ -11,9 +11,10 @@ from collections.abc import Callable
 from typing import Any
 
 from bench.render_clips import benchmark_render
+from core.tasks import TASKS
 
-PREFERENCE_TICKS = 40
-"""A preference clip: 2 s of 20 Hz ticks (21 frames at the server's 10 fps)."""
+PREFERENCE_TICKS = TASKS["wipe"].clip_ticks
+"""A wipe preference clip: 2 s of 20 Hz ticks (21 frames at the server's 10 fps)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,32 +39,28 @@ def _cpu_ms(fn: Callable[[int], object], repeats: int) -> dict[str, float]:
 
 def clip_cpu_ms(repeats: int = 10, width: int = 320, height: int = 240) -> dict[str, Any]:
     """CPU ms of what a render worker does per clip, warm (envs, GL context, encoder open):
-    `PreferenceSimulator.rollout` of a wipe clip and `FeedbackSimulator.render_branch` of
-    a move that slides one cell, both with the server's renderer and π_actual (or the
+    `PreferenceSimulator.film` of a wipe clip and `FeedbackSimulator.render_branch` of
+    a move that slides one cell, both with the worker's renderer and π_actual (or the
     expert where no checkpoint loads)."""
     if repeats < 1:
         raise ValueError(f"repeats={repeats} must be >= 1")
     import torch
 
-    from server.services.sim import (
-        FeedbackGrid,
-        FeedbackSimulator,
-        PreferenceSimulator,
-        load_controller,
-        server_renderer,
-    )
+    from core.clips import FeedbackGrid, FeedbackSimulator, PreferenceSimulator, worker_renderer
+    from core.policy.controller import LowLevelController
+    from core.policy.learned import load_or_expert
 
     torch.set_num_threads(1)  # as the workers run
-    controllers: dict[str, Any] = {}
+    controllers: dict[str, tuple[LowLevelController, str]] = {}
 
-    def controller_for(task: str) -> Any:
+    def controller_for(task: str) -> LowLevelController:
         if task not in controllers:
-            controllers[task] = load_controller(task, None)
+            controllers[task] = load_or_expert(task)
         return controllers[task][0]
 
     with (
         tempfile.TemporaryDirectory(prefix="coachlab-clip-bench-") as tmp,
-        server_renderer(tmp, width, height) as renderer,
+        worker_renderer(tmp, width, height) as renderer,
     ):
         pref = PreferenceSimulator(renderer, controller_for)
         pref.warm_up(("wipe",))
@@ -73,7 +70,7 @@ def clip_cpu_ms(repeats: int = 10, width: int = 320, height: int = 240) -> dict[
         moves = (0, 2)  # from the corner start cell these slide; 1 and 3 bump a wall
         feedback.render_branch(grid, state, moves[0])
         preference = _cpu_ms(
-            lambda i: pref.rollout("wipe", 0.81, 0.8, i % 3, PREFERENCE_TICKS, render=True),
+            lambda i: pref.film("wipe", 0.81, 0.8, i % 3, max_ticks=PREFERENCE_TICKS),
             repeats,
         )
         branch = _cpu_ms(

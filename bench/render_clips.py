@@ -3,8 +3,9 @@
 `benchmark_render()` times, per frame size: opening a renderer; rendering alone
 (frames/s, a moving arm, decorations included); encoding alone; a 3 s wipe clip end
 to end (sim + render + encode, one frame per 20 Hz tick); and at the default size
-a feedback-step clip (one 4x4 grid move) and a 2-clip preference query. Figures are
-medians over `repeats`, with the renderer kept warm as a worker keeps it.
+a feedback-step clip (one 4x4 grid move, `film_planner_step`) and a 2-clip preference
+query (`preference_query`: `run_preference_clip` filmed by a `PreferenceCamera`).
+Figures are medians over `repeats`, with the renderer kept warm as a worker keeps it.
 """
 
 from __future__ import annotations
@@ -20,21 +21,29 @@ from typing import Any
 
 import numpy as np
 
-from core.planner.grid import GridSpec
-from core.policy.controller import ExpertController
-from core.render.clips import (
-    bind_phi,
-    controller_act,
-    render_feedback_step,
-    render_preference_clips,
-    reset_to,
+from core.clips import (
+    PreferenceCamera,
+    PreferenceRun,
+    film_planner_step,
+    restore,
+    run_preference_clip,
+    snapshot,
 )
+from core.envs import TaskEnv, WipeEnv
+from core.planner.abstract_env import AbstractEnv, AbstractEnvConfig
+from core.planner.grid import GridSpec, Move
+from core.policy.controller import ExpertController, LowLevelController
 from core.render.decor import GridDecor
+from core.render.encode import Clip
 from core.render.renderer import ClipRenderer
-from core.sim.envs import WipeEnv
+from core.types import FloatArray
 
 CLIP_SECONDS = 3.0
 TICK_HZ = 20
+TRUE_PHI = 0.81
+"""The benchmark's desk height (the default)."""
+PREFERENCE_CANDIDATES = (0.78, 0.81)
+"""The φ_i of the timed 2-clip preference query."""
 
 
 def _median_time(fn: Callable[[], Any], repeats: int) -> float:
@@ -59,26 +68,61 @@ def benchmark_render(
         return _run(repeats, sizes, out_dir)
 
 
+def preference_query(
+    renderer: ClipRenderer,
+    env: TaskEnv,
+    controller: LowLevelController,
+    true_phi: float,
+    candidates: Sequence[float],
+    seed: int,
+    max_ticks: int | None = None,
+) -> list[tuple[Clip, PreferenceRun]]:
+    """One filmed clip per candidate φ_i, all from the seeded start: the clip pipeline's
+    `run_preference_clip` with a `PreferenceCamera` on, as a render worker films them."""
+    out = []
+    for phi in candidates:
+        with renderer.writer() as writer:
+            run = run_preference_clip(
+                env,
+                controller,
+                true_phi,
+                phi,
+                seed,
+                on_tick=PreferenceCamera(renderer, writer),
+                max_ticks=max_ticks,
+            )
+            out.append((writer.finish(), run))
+    return out
+
+
 class _Bench:
     """One warm env, a 4x4 grid and the expert: the same work a render worker does."""
 
     def __init__(self, repeats: int) -> None:
         self.repeats = repeats
         self.expert = ExpertController()
-        self.act = controller_act(self.expert)
         self.env = WipeEnv(max_steps=10**6)
         self.spec = GridSpec.for_desk(4, 4)
         self.ticks = int(CLIP_SECONDS * TICK_HZ)
         self.start = self.spec.cell_center(0, 0)
-        goal = self.spec.cell_center(3, 3)
-        self.reset = reset_to(self.env, seed=0, options={"start": self.start, "goal": goal})
+        self.goal = self.spec.cell_center(3, 3)
         self.decor = GridDecor(self.spec, frozenset({(0, 0)}), (0, 0), (1, 0))
+        # The feedback step: the grid world on the same env, reset once; each timed step
+        # restores that state, as a worker restores a session's snapshot.
+        self.aenv = AbstractEnv(self.expert, AbstractEnvConfig(rows=4, cols=4), env=self.env)
+        self.aenv.reset(seed=0)
+        self.step_state = snapshot(self.aenv)
+
+    def reset(self) -> FloatArray:
+        """The env at a fixed start, sliding from the first cell towards the far corner."""
+        obs, _ = self.env.reset(seed=0, options={"start": self.start, "goal": self.goal})
+        return obs
 
     def sim_only(self) -> float:
         def run() -> None:
-            _, obs = self.reset()
+            obs = self.reset()
             for _ in range(self.ticks):
-                obs, *_ = self.env.step(self.expert.action(self.env, obs, 0.81))
+                obs, *_ = self.env.step(self.expert.action(self.env, obs, TRUE_PHI))
 
         return _median_time(run, self.repeats)
 
@@ -89,10 +133,10 @@ class _Bench:
         renderer.renderer_for(env.scene.model)
         row["renderer_open_s"] = time.perf_counter() - t
         # Render alone: replay the states of a moving trajectory.
-        _, obs = self.reset()
+        obs = self.reset()
         states = []
         for _ in range(self.ticks):
-            obs, *_ = env.step(self.expert.action(env, obs, 0.81))
+            obs, *_ = env.step(self.expert.action(env, obs, TRUE_PHI))
             states.append(env.scene.q.copy())
         frames: list[np.ndarray] = []
 
@@ -110,11 +154,11 @@ class _Bench:
         )
 
         def clip_3s() -> None:
-            _, obs = self.reset()
+            obs = self.reset()
             with renderer.writer() as w:
                 w.append(renderer.frame(env.scene, grid=self.decor))
                 for _ in range(self.ticks - 1):
-                    obs, _, _, _, info = env.step(self.expert.action(env, obs, 0.81))
+                    obs, _, _, _, info = env.step(self.expert.action(env, obs, TRUE_PHI))
                     w.append(
                         renderer.frame(env.scene, force=info["contact_force"], grid=self.decor)
                     )
@@ -123,29 +167,21 @@ class _Bench:
         row["clip_3s_s"] = _median_time(clip_3s, self.repeats)
         if with_queries:
             step_ticks: list[int] = []
-            start_reset = reset_to(env, 0, {"start": self.start, "goal": self.start})
 
             def feedback() -> None:
-                _, obs = start_reset()
-                res = render_feedback_step(
-                    renderer,
-                    env,
-                    obs,
-                    self.spec,
-                    {(0, 0)},
-                    (0, 0),
-                    (1, 0),
-                    bind_phi(self.act, 0.81),
-                )
-                step_ticks.append(res.outcome.ticks)
+                restore(self.aenv, self.step_state)
+                filmed = film_planner_step(self.aenv, Move.UP, renderer)  # (0, 0) -> (1, 0)
+                step_ticks.append(filmed.step.ticks)
 
             row["feedback_step_s"] = _median_time(feedback, self.repeats)
             row["feedback_step_ticks"] = step_ticks[-1]
             pref_frames: list[int] = []
 
             def preference() -> None:
-                clips = render_preference_clips(renderer, self.reset, [0.78, 0.81], self.act)
-                pref_frames[:] = [c.clip.n_frames for c in clips]
+                clips = preference_query(
+                    renderer, env, self.expert, TRUE_PHI, PREFERENCE_CANDIDATES, seed=0
+                )
+                pref_frames[:] = [clip.n_frames for clip, _ in clips]
 
             row["preference_2_s"] = _median_time(preference, self.repeats)
             row["preference_2_frames"] = pref_frames
