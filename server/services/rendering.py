@@ -18,8 +18,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.db import transaction
 from server.models import Clip, Job, Query, StudySession, utcnow
 from server.services import jobs
+from server.services.coach_updates import likely_moves
 from server.services.job_keys import JobKey
-from server.services.learning import likely_moves
 from server.services.sim import FeedbackGrid, FeedbackSimulator, PreferenceClip, PreferenceSimulator
 from server.services.streams import seq_of, stream_budget
 from server.services.studies import candidate_values, study_config

@@ -212,7 +212,8 @@ class Worker:
         """Claim, apply and finish in ONE transaction: the new model version, the answer's
         applied_at, the next query and the job's 'done' commit together or not at all. A
         worker killed mid-update leaves the job queued (its claim rolls back with it)."""
-        from server.services.learning import coach_job, sysid_job
+        from server.services.coach_updates import coach_job
+        from server.services.sysid_updates import sysid_job
 
         job_id = None
         try:

@@ -271,15 +271,15 @@ def test_update_crash_rolls_back_and_resumes(
     me, qid = open_query
     body = {"answer_id": uuid.uuid4().hex, "query_id": qid, "feedback": 1}
     assert client.post("/api/v1/session/answers", json=body, headers=me).status_code == 201
-    from server.services import learning
+    from server.services import coach_updates
 
-    real = learning.coach_job
+    real = coach_updates.coach_job
 
     def crash(db: Session, job: Job, s: Settings) -> None:
         real(db, job, s)  # wrote the new version, planned the next query...
         raise SystemError("worker died before commit")
 
-    monkeypatch.setattr(learning, "coach_job", crash)
+    monkeypatch.setattr(coach_updates, "coach_job", crash)
     w = Worker("coach", settings, factory)
     assert w.run_once()
     with factory() as db:
@@ -289,7 +289,7 @@ def test_update_crash_rolls_back_and_resumes(
             db.scalar(select(ModelVersion).where(ModelVersion.answer_id == body["answer_id"]))
             is None
         )
-    monkeypatch.setattr(learning, "coach_job", real)
+    monkeypatch.setattr(coach_updates, "coach_job", real)
     workers.drain()
     with factory() as db:
         applied = db.scalars(

@@ -1,0 +1,204 @@
+"""The system-ID worker's logic: SI fine-tuning (Eq 2/3) per preference, then propose the next.
+
+Each update runs inside the job's transaction: the new ModelVersion (naming its
+answer, unique), the answer's applied_at, the next query it proposes, and the job's
+'done' commit together or not at all, so an update is applied exactly once.
+"""
+
+from __future__ import annotations
+
+import io
+from typing import Any
+
+import numpy as np
+import torch
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from core.humans.base import PreferenceAnswer
+from core.sysid.finetune import apply_preference
+from core.sysid.models import SIModel
+from core.sysid.slices import slice_dim
+from core.tasks.candidates import CandidateSet
+from core.types import check_task
+from server.models import Answer, Job, ModelVersion, Query, StudySession
+from server.services import jobs
+from server.services.blobs import npy_bytes, npy_load
+from server.services.job_keys import JobKey
+from server.services.streams import seq_of, stream_budget
+from server.services.studies import candidate_values, default_clip_ticks, study_config
+from server.services.versions import latest_version, new_version
+from server.settings import Settings
+from server.statuses import AnswerKind, JobKind, JobOp, ModelKind, QueryKind, QueryStatus
+
+
+def si_checkpoint(model: SIModel) -> bytes:
+    buf = io.BytesIO()
+    torch.save(model.to_checkpoint(), buf)
+    return buf.getvalue()
+
+
+def si_from_bytes(b: bytes) -> SIModel:
+    ckpt = torch.load(io.BytesIO(b), map_location="cpu", weights_only=False)
+    return SIModel.from_checkpoint(ckpt)
+
+
+def initial_si_model(
+    task: str, k: int, probe: np.ndarray, seed: int, settings: Settings
+) -> tuple[SIModel, str]:
+    """The pretrained SI checkpoint when one fits (task, |Φ|), else a fresh model."""
+    try:
+        from core.policy.learned import checkpoint_path
+
+        path = checkpoint_path(task, "si", settings.models_dir)
+        if path.is_file():
+            ckpt = torch.load(path, map_location="cpu", weights_only=False)
+            model = SIModel.from_checkpoint(ckpt)
+            if model.num_candidates == k and model.input_dim == slice_dim(task):
+                return model, "pretrained"
+    except (ImportError, OSError, ValueError, KeyError, RuntimeError):
+        pass
+    torch.manual_seed(seed)
+    model = SIModel(slice_dim(task), k)
+    model.fit_normaliser(probe)
+    return model, "fresh (no pretrained SI checkpoint)"
+
+
+def _candidates(session: StudySession) -> CandidateSet:
+    cfg = study_config(session.study)
+    return CandidateSet(np.array(candidate_values(cfg)), name="phi", units="")
+
+
+def _estimate(model: SIModel, session: StudySession) -> tuple[float, list[float]]:
+    assert session.probe_slices is not None
+    probe = npy_load(session.probe_slices)
+    cands = _candidates(session)
+    with torch.no_grad():
+        belief = model.session_distribution(probe)[0].double().numpy()
+    return cands.mean(belief), belief.tolist()
+
+
+def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -> Query | None:
+    cfg = study_config(session.study)
+    if index >= stream_budget(cfg.mode, QueryKind.PREFERENCE, cfg.budget):
+        return None
+    rng = np.random.default_rng([session.seed, 13, index])
+    k = len(candidate_values(cfg))
+    if cfg.sampling == "uniform":
+        shown = [int(i) for i in rng.choice(k, size=cfg.n_way, replace=False)]
+    else:
+        probs = np.asarray(mv.params["belief"]) + 1e-6
+        shown = [
+            int(i) for i in rng.choice(k, size=cfg.n_way, replace=False, p=probs / probs.sum())
+        ]
+    seq = seq_of(cfg.mode, QueryKind.PREFERENCE, index)
+    q = Query(
+        session_id=session.id,
+        seq=seq,
+        branch=-1,
+        kind=QueryKind.PREFERENCE,
+        status=QueryStatus.RENDERING,
+        model_version_id=mv.id,
+        payload={
+            "index": index,
+            "n": cfg.n_way,
+            "clip_seed": int(rng.integers(2**31 - 1)),
+            "clip_ticks": cfg.clip_ticks or default_clip_ticks(cfg.task),
+        },
+        truth={"shown": shown},
+    )
+    db.add(q)
+    db.flush()
+    for pos in range(cfg.n_way):  # one job per clip: render workers share a query
+        jobs.enqueue(
+            db,
+            JobKind.RENDER,
+            session.id,
+            JobKey.preference_clip(q.id, pos),
+            {"op": JobOp.PREFERENCE, "query_id": q.id, "position": pos},
+        )
+    return q
+
+
+def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> None:
+    """`probe_rollout(task, true_phi, belief, seed, ticks)` -> slices (run by the worker);
+    ticks None: the env's whole episode."""
+    session = db.get(StudySession, job.session_id)
+    assert session is not None and session.true_phi is not None
+    cfg = study_config(session.study)
+    task = check_task(cfg.task)
+    cands = _candidates(session)
+    op = job.payload["op"]
+    if op == JobOp.INIT:
+        if latest_version(db, session.id, ModelKind.SI) is not None:
+            return
+        # The session's own slices: one whole episode in the true env, the controller
+        # believing the prior (the middle of Φ), as Fig 5's sessions (core.sysid.slices.
+        # rollout_slices). A clip-length probe sees mostly the approach, not the contact
+        # that tells desk heights apart, and its estimate drifts.
+        middle = float(cands.values[len(cands) // 2])
+        probe = probe_rollout(task, session.true_phi, middle, session.seed, None)
+        session.probe_slices = npy_bytes(probe)
+        model, label = initial_si_model(task, len(cands), probe, session.seed, settings)
+        est, belief = _estimate(model, session)
+        mv = new_version(
+            db,
+            session,
+            ModelKind.SI,
+            None,
+            None,
+            weights=si_checkpoint(model),
+            estimate=est,
+            params={"belief": belief, "origin": label},
+        )
+        _record_si(session, 0, est)
+        _propose(db, session, mv, 0)
+        return
+    answer = db.get(Answer, job.payload["answer_id"])
+    assert answer is not None
+    if db.scalar(select(ModelVersion.id).where(ModelVersion.answer_id == answer.id)):
+        return
+    q = db.get(Query, answer.query_id)
+    assert q is not None and q.slices is not None
+    parent = latest_version(db, session.id, ModelKind.SI)
+    assert parent is not None and parent.weights is not None
+    model = si_from_bytes(parent.weights)
+    pa = (
+        PreferenceAnswer.choose(answer.choice)
+        if answer.kind == AnswerKind.CHOICE and answer.choice is not None
+        else PreferenceAnswer("tie" if answer.kind == AnswerKind.TIE else "cant_tell")
+    )
+    # As core's PreferenceSession: update on the session's own slices (its probe rollout in
+    # the true env), the same slices its estimate is read from.
+    assert session.probe_slices is not None
+    loss = apply_preference(
+        model,
+        npy_load(session.probe_slices),
+        q.truth["shown"],
+        pa,
+        loss=cfg.loss,
+        p=cfg.p,
+        lr=cfg.si_lr,
+        max_grad_norm=cfg.si_max_grad_norm,
+    )
+    est, belief = _estimate(model, session)
+    mv = new_version(
+        db,
+        session,
+        ModelKind.SI,
+        parent,
+        answer,
+        weights=si_checkpoint(model) if loss is not None else parent.weights,
+        estimate=est,
+        loss=loss,
+        params={"belief": belief, "updated": loss is not None},
+    )
+    _record_si(session, int(q.payload["index"]) + 1, est)
+    _propose(db, session, mv, int(q.payload["index"]) + 1)
+
+
+def _record_si(session: StudySession, step: int, est: float) -> None:
+    st = dict(session.state or {})
+    err = abs(est - session.true_phi) if session.true_phi is not None else None
+    st["si"] = [*st.get("si", []), {"step": step, "estimate": est, "error": err}]
+    session.state = st
