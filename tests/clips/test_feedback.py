@@ -110,7 +110,7 @@ def test_cells_are_tinted_as_the_sponge_wipes_them(
     assert (cam.decor.current, cam.decor.target) == ((0, 1), (1, 1))
 
 
-def test_refilming_a_restored_step_repeats_it(renderer: ClipRenderer, aenv: AbstractEnv) -> None:
+def test_refilming_a_restored_step_repeats_it(worker: ClipRenderer, aenv: AbstractEnv) -> None:
     aenv.reset(seed=0)
     state = snapshot(aenv)
     # Both from the restored state, as a render worker films every branch (`restore`
@@ -119,14 +119,16 @@ def test_refilming_a_restored_step_repeats_it(renderer: ClipRenderer, aenv: Abst
     # the contact force). The second restore follows a step that moved the goal marker:
     # the first frame must still show the snapshot's goal, not the last branch's.
     restore(aenv, state)
-    a = film_planner_step(aenv, Move.UP, renderer)
+    a = film_planner_step(aenv, Move.UP, worker)
     restore(aenv, state)
-    b = film_planner_step(aenv, Move.UP, renderer)
+    b = film_planner_step(aenv, Move.UP, worker)
     # (step_index counts the live env's steps, which a snapshot does not carry)
     drop = {"step_index"}
     assert {k: v for k, v in a.step.to_row().items() if k not in drop} == {
         k: v for k, v in b.step.to_row().items() if k not in drop
     }
     assert (a.before_cell, a.before_wiped) == (b.before_cell, b.before_wiped)
-    # The same frames: a content-addressed clip gets the same name.
+    # The same frames: the same poster and, from the worker's single-threaded encoder
+    # (multi-threaded x264 need not give the same bytes twice), the same content name.
+    assert a.clip.poster_png == b.clip.poster_png
     assert a.clip.n_frames == b.clip.n_frames and a.clip.key == b.clip.key
