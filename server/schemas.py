@@ -7,9 +7,9 @@ from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
 
+from core.types import Task
 from server.statuses import AnswerKind, NextStatus, QueryKind, SessionStatus
 
-Task = Literal["wipe", "push"]
 Mode = Literal["feedback", "preference", "both"]
 PreferenceKind = Literal["choice", "tie", "cant_tell"]
 """The AnswerKinds of a preference answer (a Literal: the request schema names them)."""

@@ -10,12 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from core.sim.scene import CUBE_SIZE
 from core.sim.tools import PUSHER_RADIUS
+from core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 GRAVITY = 9.81
 
 

@@ -10,11 +10,9 @@ from __future__ import annotations
 import mujoco
 import numba
 import numpy as np
-from numpy.typing import NDArray
 
 from core.control.linalg import cholesky_solve
-
-FloatArray = NDArray[np.float64]
+from core.types import FloatArray
 
 
 def orientation_error(R: FloatArray, R_des: FloatArray) -> FloatArray:

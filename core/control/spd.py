@@ -13,11 +13,9 @@ from dataclasses import dataclass, field
 
 import numba
 import numpy as np
-from numpy.typing import NDArray
 
 from core.control.linalg import cholesky_solve
-
-FloatArray = NDArray[np.float64]
+from core.types import FloatArray
 
 
 def spd_torque(

@@ -19,8 +19,7 @@ from core.control.ik import DampedLeastSquaresIK
 from core.control.spd import SPDController, SPDGains
 from core.sim.scene import Scene
 from core.sim.ur5e import TORQUE_LIMITS
-
-FloatArray = NDArray[np.float64]
+from core.types import FloatArray
 
 
 @dataclass

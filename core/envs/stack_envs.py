@@ -28,9 +28,7 @@ from core.sim.params import (
     check_goal,
 )
 from core.sim.scene import Scene
-from core.types import Task
-
-FloatArray = NDArray[np.float64]
+from core.types import FloatArray, Task
 
 CONTACT_MIN_FORCE = 1.0
 """Contact counts as wiping from this normal force on (N), as in robosuite's Wipe."""

@@ -15,15 +15,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from tqdm import tqdm
 
 from core.control.stack import ControlStack
 from core.envs import SAFE_MAX_FORCE, wipe_stack_config
 from core.sim.params import DESK_HEIGHT_DEFAULT, WORKSPACE_X, WORKSPACE_Y
 from core.sim.scene import Scene
+from core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 DESIRED_HEIGHTS = (0.72, 0.74, 0.76, 0.78, 0.80)
 CONTROLLERS = ("spd", "admittance")
 

@@ -17,15 +17,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from core.envs import CONTACT_MIN_FORCE, SAFE_MAX_FORCE, WIPE_GOAL_TOLERANCE, WipeEnv
 from core.humans.outcomes import StepOutcome
 from core.planner.grid import Cell, GridSpec, GridTransition, GridWorld, Move
 from core.policy.controller import ExpertController, LowLevelController
 from core.sim.params import DESK_HEIGHT_DEFAULT, WORKSPACE_X, WORKSPACE_Y, check_desk_height
-
-FloatArray = NDArray[np.float64]
+from core.types import FloatArray
 
 
 @dataclass(frozen=True)

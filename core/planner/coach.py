@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.humans.base import validate_feedback
-from core.planner.policy import FloatArray, SoftmaxPolicy, grad_log_softmax
+from core.planner.policy import SoftmaxPolicy, grad_log_softmax
+from core.types import FloatArray
 
 
 @dataclass(frozen=True)

@@ -36,8 +36,7 @@ from core.humans.outcomes import StepOutcome
 from core.humans.registry import make_feedback_teacher
 from core.planner.abstract_env import AbstractEnvConfig, FeedbackTally, ForceStats
 from core.planner.grid import Cell, GridSpec, Move
-
-FloatArray = NDArray[np.float64]
+from core.types import FloatArray
 
 N_DIRECTIONS = 8
 DIRECTIONS: FloatArray = np.array(

@@ -22,7 +22,8 @@ import numpy as np
 
 from core.planner.coach import CoachConfig, coach_update
 from core.planner.grid import Cell, GridWorld, Move
-from core.planner.policy import FloatArray, SoftmaxPolicy
+from core.planner.policy import SoftmaxPolicy
+from core.types import FloatArray
 
 
 @dataclass(frozen=True)

@@ -5,11 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from core.planner.grid import Move
-
-FloatArray = NDArray[np.float64]
+from core.types import FloatArray
 
 
 def softmax_probs(theta: FloatArray, s: int, temperature: float) -> FloatArray:

@@ -18,16 +18,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from numpy.typing import NDArray
 from tqdm import tqdm
 
 from core.envs import TaskEnv
 from core.policy.features import at_stroke_end, policy_features
 from core.policy.network import NumpyMLP, PolicyNet
 from core.tasks import make_env, phi_option, phi_range
-from core.types import Task, check_task
+from core.types import FloatArray, Task, check_task
 
-FloatArray = NDArray[np.float64]
 Actor = Callable[[FloatArray], FloatArray]
 
 

@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 import torch
-from numpy.typing import NDArray
 from torch import nn
 
-FloatArray = NDArray[np.float64]
+from core.types import FloatArray
+
 ACTION_DIM = 3
 _STD_FLOOR = 1e-6
 

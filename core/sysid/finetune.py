@@ -22,7 +22,6 @@ from typing import Literal
 
 import numpy as np
 import torch
-from numpy.typing import NDArray
 
 from core.clips.preference import run_preference_clip
 from core.envs import TaskEnv
@@ -32,8 +31,8 @@ from core.policy.controller import LowLevelController
 from core.sysid.models import SIModel
 from core.sysid.training import FinetuneLoss, finetune_step
 from core.tasks.candidates import CandidateSet
+from core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 Sampling = Literal["uniform", "belief"]
 
 

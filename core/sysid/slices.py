@@ -20,8 +20,8 @@ from core.envs import TaskEnv
 from core.policy.controller import LowLevelController
 from core.tasks import make_env, task_spec
 from core.tasks.candidates import CandidateSet
+from core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 HISTORY = 3
 """h, the number of (state, action) pairs per slice (paper §5.3)."""
 

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import imageio_ffmpeg
 import numpy as np
-from numpy.typing import NDArray
 
-Frame = NDArray[np.uint8]
+from core.render.encode import Frame
 
 
 def decoded_frames(path: object) -> list[Frame]:
