@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from core.control.expert import ExpertConfig
-from core.policy.features import policy_features
 from core.envs import PushEnv
+from core.policy.features import policy_features
 
 
 def _push(env: PushEnv, seed: int, mass: float) -> dict[str, object]:

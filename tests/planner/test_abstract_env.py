@@ -9,6 +9,7 @@ import pytest
 import torch
 from numpy.typing import NDArray
 
+from core.envs import CONTACT_MIN_FORCE, SAFE_MAX_FORCE
 from core.planner.abstract_env import (
     AbstractEnv,
     AbstractEnvConfig,
@@ -16,7 +17,6 @@ from core.planner.abstract_env import (
 )
 from core.planner.grid import Move
 from core.policy.controller import ExpertController, TaskEnv
-from core.envs import CONTACT_MIN_FORCE, SAFE_MAX_FORCE
 
 torch.set_num_threads(1)
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from core.envs import SAFE_MAX_FORCE
 from core.humans.feedback import ScriptedFeedbackTeacher
 from core.planner.abstract_env import AbstractEnvConfig
 from core.planner.flat_baseline import (
@@ -23,7 +24,6 @@ from core.planner.flat_baseline import (
     train_flat,
 )
 from core.planner.grid import GridSpec, Move
-from core.envs import SAFE_MAX_FORCE
 
 torch.set_num_threads(1)
 

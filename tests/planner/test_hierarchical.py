@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from core.envs import SAFE_MAX_FORCE
 from core.humans.feedback import ScriptedFeedbackTeacher
 from core.planner.abstract_env import AbstractEnv, AbstractEnvConfig
 from core.planner.coach import CoachConfig, coach_update
@@ -13,7 +14,6 @@ from core.planner.grid import GridSpec, GridWorld, Move
 from core.planner.hierarchical import HierarchicalConfig, train_hierarchical
 from core.planner.online import apply_feedback_row, plan_next_move
 from core.planner.policy import SoftmaxPolicy
-from core.envs import SAFE_MAX_FORCE
 
 torch.set_num_threads(1)
 

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from core.envs import WipeEnv
 from core.planner.grid import GridSpec
 from core.render.renderer import ClipRenderer
-from core.sim.envs import WipeEnv
 
 
 @pytest.fixture(scope="session")

@@ -10,9 +10,9 @@ import imageio_ffmpeg
 import numpy as np
 import pytest
 
+from core.envs import WipeEnv
 from core.render.encode import PARTIAL_PREFIX, ClipWriter, check_size
 from core.render.renderer import ClipRenderer
-from core.sim.envs import WipeEnv
 
 Frames = list[np.ndarray]
 

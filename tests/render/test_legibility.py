@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from core.envs import WipeEnv
 from core.planner.grid import GridSpec
 from core.render.camera import CAMERA_PRESETS, CameraPreset, resolve_camera
 from core.render.decor import GridDecor
@@ -18,7 +19,6 @@ from core.render.overlay import (
     force_rgba,
 )
 from core.render.renderer import ClipRenderer
-from core.sim.envs import WipeEnv
 
 
 def test_force_bands() -> None:
