@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from core.control.stack import ControlStack
-from core.sim.envs import wipe_stack_config
+from core.envs import wipe_stack_config
 from core.sim.scene import Scene
 
 PRESS_DEPTH = 0.02
