@@ -7,8 +7,6 @@ answer, unique), the answer's applied_at, the next query it plans, and the job's
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -17,6 +15,17 @@ from core.planner.coach import CoachConfig, coach_update
 from core.planner.grid import GridSpec, GridWorld
 from core.planner.policy import SoftmaxPolicy
 from server.models import Answer, Job, ModelVersion, Query, StudySession, utcnow
+from server.payloads import (
+    AnswerJob,
+    CoachParams,
+    FeedbackPayload,
+    FeedbackPlan,
+    FeedbackRenderJob,
+    FeedbackTruth,
+    SessionState,
+    StepRow,
+    update_job,
+)
 from server.services import jobs
 from server.services.job_keys import JobKey
 from server.services.streams import seq_of, stream_budget
@@ -46,7 +55,7 @@ def _plan(
     cfg = study_config(session.study)
     if index >= stream_budget(cfg.mode, QueryKind.FEEDBACK, cfg.budget):
         return None
-    move = planned_move(session, SoftmaxPolicy.from_dict(mv.params["policy"]), index, state)
+    move = planned_move(session, _policy(mv), index, state)
     seq = seq_of(cfg.mode, QueryKind.FEEDBACK, index)
     siblings = db.scalars(
         select(Query).where(Query.session_id == session.id, Query.seq == seq)
@@ -66,8 +75,8 @@ def _plan(
             kind=QueryKind.FEEDBACK,
             status=QueryStatus.RENDERING,
             model_version_id=mv.id,
-            payload={"index": index},
-            truth={},
+            payload=FeedbackPlan(index=index).dump(),
+            truth=FeedbackTruth().dump(),
         )
         db.add(chosen)
         db.flush()
@@ -76,11 +85,13 @@ def _plan(
             JobKind.RENDER,
             session.id,
             JobKey.feedback_branch(session.id, seq, move),
-            {"op": JobOp.FEEDBACK, "index": index},
+            FeedbackRenderJob(op=JobOp.FEEDBACK, index=index).dump(),
         )
         return chosen
     chosen.model_version_id = mv.id
-    chosen.payload = {**chosen.payload, "planned_state": state}
+    payload = FeedbackPayload.model_validate(chosen.payload)
+    payload.planned_state = state
+    chosen.payload = payload.dump()
     chosen.status = QueryStatus.READY
     chosen.ready_at = now
     db.flush()
@@ -91,7 +102,7 @@ def _plan(
             JobKind.RENDER,
             session.id,
             JobKey.feedback_ahead(session.id, seq_of(cfg.mode, QueryKind.FEEDBACK, index + 1)),
-            {"op": JobOp.FEEDBACK, "index": index + 1},
+            FeedbackRenderJob(op=JobOp.FEEDBACK, index=index + 1).dump(),
         )
     return chosen
 
@@ -102,20 +113,23 @@ def planned_move(session: StudySession, policy: SoftmaxPolicy, index: int, state
     return policy.sample(state, np.random.default_rng([session.seed, 11, index]))
 
 
+def _policy(mv: ModelVersion) -> SoftmaxPolicy:
+    """π_abstract as COACH version `mv` holds it."""
+    return SoftmaxPolicy.from_dict(CoachParams.model_validate(mv.params).policy)
+
+
 def _coach_step(
     session: StudySession, parent: ModelVersion, q: Query, feedback: int
 ) -> tuple[SoftmaxPolicy, np.ndarray]:
     """Eq 1 for `feedback` on feedback query `q`, from version `parent`: (policy, trace)."""
     cc = _coach_cfg(session)
-    policy = SoftmaxPolicy.from_dict(parent.params["policy"])
-    row = q.payload["row"]
-    trace_list = parent.params.get("trace")
-    trace = np.asarray(trace_list) if trace_list is not None else np.zeros_like(policy.theta)
-    if q.payload["step_index"] == 0:
+    params = CoachParams.model_validate(parent.params)
+    policy = SoftmaxPolicy.from_dict(params.policy)
+    step = FeedbackPayload.model_validate(q.payload)
+    trace = np.asarray(params.trace) if params.trace is not None else np.zeros_like(policy.theta)
+    if step.step_index == 0:
         trace = np.zeros_like(policy.theta)  # credit never crosses an episode boundary
-    theta, trace = coach_update(
-        policy.theta, trace, int(row["state"]), int(row["action"]), feedback, cc
-    )
+    theta, trace = coach_update(policy.theta, trace, step.row.state, step.row.action, feedback, cc)
     policy.theta = theta
     return policy, trace
 
@@ -134,7 +148,7 @@ def likely_moves(
     mv = latest_version(db, session.id, ModelKind.COACH)
     if mv is None:
         return [0, 1, 2, 3]
-    policy = SoftmaxPolicy.from_dict(mv.params["policy"])
+    policy = _policy(mv)
     answer = (
         db.scalar(select(Answer).where(Answer.query_id == prev.id)) if prev is not None else None
     )
@@ -153,40 +167,49 @@ def likely_moves(
 
 def _feedback_guesses(prev: Query) -> tuple[int, int, int]:
     """The feedback values in the order a teacher is likely to give them for `prev`."""
-    step = (prev.truth or {}).get("step", {})
-    if step.get("wall_bump") or step.get("revisit"):
+    step = FeedbackTruth.model_validate(prev.truth or {}).step
+    if step is not None and (step.wall_bump or step.revisit):
         return (-1, 0, 1)
-    if step.get("entered_unwiped"):
+    if step is not None and step.entered_unwiped:
         return (1, 0, -1)
     return (0, 1, -1)
 
 
 def next_state_after(session: StudySession, q: Query) -> int:
     """π_abstract's state for the step after feedback query `q`."""
-    row = q.payload["row"]
-    if row["done"]:
+    row = FeedbackPayload.model_validate(q.payload).row
+    if row.done:
         spec, steps = _grid(session)
         return GridWorld(spec, (0, 0), steps).reset()
-    return int(row["next_state"])
+    return row.next_state
 
 
 def coach_job(db: Session, job: Job, settings: Settings) -> None:
+    """Apply a coach job: a session's first version (and step), or one feedback answer."""
     session = db.get(StudySession, job.session_id)
     assert session is not None
-    spec, steps = _grid(session)
-    op = job.payload["op"]
-    if op == JobOp.INIT:
-        if latest_version(db, session.id, ModelKind.COACH) is not None:
-            return
-        n_states = GridWorld(spec, (0, 0), steps).n_states
-        cc = _coach_cfg(session)
-        policy = SoftmaxPolicy(n_states, temperature=cc.temperature)
-        mv = new_version(
-            db, session, ModelKind.COACH, None, None, params={"policy": policy.to_dict()}
-        )
-        _plan(db, session, mv, 0, GridWorld(spec, (0, 0), steps).reset())
+    payload = update_job(job.payload)
+    if isinstance(payload, AnswerJob):
+        _apply_feedback(db, session, payload.answer_id)
+    else:
+        _first_version(db, session)
+
+
+def _first_version(db: Session, session: StudySession) -> None:
+    """Version 0 (a uniform policy) and the session's first step, planned with it."""
+    if latest_version(db, session.id, ModelKind.COACH) is not None:
         return
-    answer = db.get(Answer, job.payload["answer_id"])
+    spec, steps = _grid(session)
+    n_states = GridWorld(spec, (0, 0), steps).n_states
+    policy = SoftmaxPolicy(n_states, temperature=_coach_cfg(session).temperature)
+    params = CoachParams(policy=policy.to_dict())
+    mv = new_version(db, session, ModelKind.COACH, None, None, params=params.dump())
+    _plan(db, session, mv, 0, GridWorld(spec, (0, 0), steps).reset())
+
+
+def _apply_feedback(db: Session, session: StudySession, answer_id: str) -> None:
+    """Eq 1 for one answer: the next version, the session's coverage, the next step."""
+    answer = db.get(Answer, answer_id)
     assert answer is not None
     if db.scalar(select(ModelVersion.id).where(ModelVersion.answer_id == answer.id)):
         return  # applied already (a re-delivered job): exactly once
@@ -194,18 +217,23 @@ def coach_job(db: Session, job: Job, settings: Settings) -> None:
     assert q is not None and answer.feedback is not None
     parent = latest_version(db, session.id, ModelKind.COACH)
     assert parent is not None
-    cc = _coach_cfg(session)
     policy, trace = _coach_step(session, parent, q, answer.feedback)
-    row = q.payload["row"]
-    params: dict[str, Any] = {"policy": policy.to_dict()}
-    if cc.trace_decay > 0:
-        params["trace"] = trace.tolist()
-    mv = new_version(db, session, ModelKind.COACH, parent, answer, params=params)
-    st = dict(session.state or {})
-    st["current_coverage"] = row["after"]["coverage"]
-    if row["done"]:
-        st["coverage_by_episode"] = [*st.get("coverage_by_episode", []), row["after"]["coverage"]]
-        st["episode"] = int(st.get("episode", 0)) + 1
-        st["current_coverage"] = None
-    session.state = st
-    _plan(db, session, mv, int(q.payload["index"]) + 1, next_state_after(session, q))
+    params = CoachParams(policy=policy.to_dict())
+    if _coach_cfg(session).trace_decay > 0:
+        params.trace = trace.tolist()
+    mv = new_version(db, session, ModelKind.COACH, parent, answer, params=params.dump())
+    step = FeedbackPayload.model_validate(q.payload)
+    _record_coverage(session, step.row)
+    _plan(db, session, mv, step.index + 1, next_state_after(session, q))
+
+
+def _record_coverage(session: StudySession, row: StepRow) -> None:
+    """The session's coverage after step `row`: the episode's so far, or, when the step
+    ended its episode, one more finished episode."""
+    st = SessionState.model_validate(session.state or {})
+    st.current_coverage = row.after.coverage
+    if row.done:
+        st.coverage_by_episode = [*st.coverage_by_episode, row.after.coverage]
+        st.episode = st.episode + 1
+        st.current_coverage = None
+    session.state = st.dump()

@@ -15,6 +15,7 @@ from sqlalchemy import func, insert, or_, select, update
 from sqlalchemy.orm import Session, lazyload
 
 from server.models import Answer, ModelVersion, Participant, Query, Study, StudySession, utcnow
+from server.payloads import AnswerJob, FeedbackPayload, InitJob, SessionState
 from server.schemas import (
     PREFERENCE_KINDS,
     AnswerCreate,
@@ -80,13 +81,13 @@ def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
         seed=seed,
         true_phi=true_phi,
         controller=CONTROLLER_PENDING,
-        state={"coverage_by_episode": [], "episode": 0, "current_coverage": None, "si": []},
+        state=SessionState.fresh().dump(),
     )
     db.add(session)
     db.flush()
     for kind in kinds(cfg.mode):
         key = JobKey.stream_init(kind, session.id)
-        jobs.enqueue(db, update_worker(kind), session.id, key, {"op": JobOp.INIT})
+        jobs.enqueue(db, update_worker(kind), session.id, key, InitJob(op=JobOp.INIT).dump())
     return JoinPublic(
         session_id=session.id,
         token=token,
@@ -99,7 +100,7 @@ def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
 
 def progress(session: StudySession) -> ProgressPublic:
     cfg = session_config(session)
-    st = session.state or {}
+    st = SessionState.model_validate(session.state or {})
     return ProgressPublic(
         session_id=session.id,
         study_id=session.study_id,
@@ -107,8 +108,8 @@ def progress(session: StudySession) -> ProgressPublic:
         answered=session.answered,
         budget=cfg.budget,
         completion_code=session.completion_code,
-        episode=int(st.get("episode", 0)),
-        coverage_by_episode=list(st.get("coverage_by_episode", [])),
+        episode=st.episode,
+        coverage_by_episode=st.coverage_by_episode,
     )
 
 
@@ -138,22 +139,25 @@ def query_public(db: Session, q: Query) -> QueryPublic:
         clips=clips,
         model_version=mv.number if mv else None,
     )
-    p: dict[str, Any] = q.payload
     if q.kind == QueryKind.FEEDBACK:
-        row = p.get("row", {})
-        out.feedback = FeedbackView(
-            rows=p["rows"],
-            cols=p["cols"],
-            episode=p["episode"],
-            step_index=p["step_index"],
-            move=row.get("move_name", "up"),
-            goal_cell=row.get("goal_cell", [0, 0]),
-            before=GridCellsView(**row.get("before", {"cell": [0, 0], "wiped": []})),
-            after=GridCellsView(**{k: row.get("after", {}).get(k, []) for k in ("cell", "wiped")}),
-        )
+        out.feedback = _feedback_view(FeedbackPayload.model_validate(q.payload))
     else:
         out.preference = PreferenceView(n=len(clips), allowed=list(PREFERENCE_KINDS))
     return out
+
+
+def _feedback_view(p: FeedbackPayload) -> FeedbackView:
+    row = p.row
+    return FeedbackView(
+        rows=p.rows,
+        cols=p.cols,
+        episode=p.episode,
+        step_index=p.step_index,
+        move=row.move_name,
+        goal_cell=row.goal_cell,
+        before=GridCellsView(cell=row.before.cell, wiped=row.before.wiped),
+        after=GridCellsView(cell=row.after.cell, wiped=row.after.wiped),
+    )
 
 
 def next_query(db: Session, session: StudySession, retry_after_s: float) -> NextQueryPublic:
@@ -317,7 +321,7 @@ def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPubl
         worker,
         session.id,
         JobKey.answer(body.answer_id),
-        {"op": JobOp.ANSWER, "answer_id": body.answer_id},
+        AnswerJob(op=JobOp.ANSWER, answer_id=body.answer_id).dump(),
     )
     a = Answer(**fields)  # not added: the row is written above; this shapes the reply
     return _answer_public(a, session, False, version_before)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import base64
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from sqlalchemy import select
@@ -17,6 +16,18 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.db import transaction
 from server.models import Clip, Job, Query, StudySession, utcnow
+from server.payloads import (
+    ClipPart,
+    ClipTruth,
+    FeedbackPayload,
+    FeedbackRenderJob,
+    FeedbackTruth,
+    PreferencePayload,
+    PreferenceRenderJob,
+    PreferenceTruth,
+    StepOutcome,
+    StepRow,
+)
 from server.services import jobs
 from server.services.coach_updates import likely_moves
 from server.services.job_keys import JobKey
@@ -75,7 +86,7 @@ def render_feedback(
     behind more than one speculative branch. Only a step that directly follows the
     previous feedback step is rendered ahead (mode 'feedback'): in mode 'both' a
     preference comes in between, and the step is rendered once its move is known."""
-    index = int(job.payload["index"])
+    index = FeedbackRenderJob.model_validate(job.payload).index
     with transaction(factory) as db:
         session = db.get(StudySession, job.session_id)
         assert session is not None
@@ -84,7 +95,7 @@ def render_feedback(
         cfg = study_config(session.study)
         seq = seq_of(cfg.mode, QueryKind.FEEDBACK, index)
         grid = feedback_grid(session)
-        base = {"index": index, "rows": cfg.grid_rows, "cols": cfg.grid_cols}
+        rows, cols = cfg.grid_rows, cfg.grid_cols
         from_state: bytes | None = None
         prev_id: str | None = None
         if index == 0:
@@ -100,13 +111,11 @@ def render_feedback(
             if prev is None:
                 return  # the previous step is not decided yet; its promotion re-enqueues us
             prev_id = prev.id
-            if prev.payload["row"]["done"]:
-                episode, step_index = int(prev.payload["episode"]) + 1, 0
+            last = FeedbackPayload.model_validate(prev.payload)
+            if last.row.done:
+                episode, step_index = last.episode + 1, 0
             else:
-                episode, step_index = (
-                    int(prev.payload["episode"]),
-                    int(prev.payload["step_index"]) + 1,
-                )
+                episode, step_index = last.episode, last.step_index + 1
                 from_state = prev.sim_state
         ahead = index > 0 and seq == seq_of(cfg.mode, QueryKind.FEEDBACK, index - 1) + 1
         seed = session.seed
@@ -136,15 +145,16 @@ def render_feedback(
             return
         move = todo[0]
     result = sim.render_branch(grid, state, move)
-    payload = {**base, "episode": episode, "step_index": step_index, "row": result.row}
-    truth = {
-        "step": {
-            "entered_unwiped": result.row["entered_unwiped"],
-            "revisit": result.row["revisit"],
-            "wall_bump": result.row["wall_bump"],
-            "step_index": step_index,
-        }
-    }
+    step = StepRow.model_validate(result.row)
+    payload = FeedbackPayload(
+        index=index, rows=rows, cols=cols, episode=episode, step_index=step_index, row=step
+    )
+    outcome = StepOutcome(
+        entered_unwiped=step.entered_unwiped,
+        revisit=step.revisit,
+        wall_bump=step.wall_bump,
+        step_index=step_index,
+    )
     with transaction(factory) as db:
         row = db.scalar(
             select(Query).where(
@@ -173,8 +183,10 @@ def render_feedback(
             promote = False
         else:
             promote = True
-        row.payload = {**payload, **({"planned_state": s} if promote else {})}
-        row.truth = truth
+        if promote:
+            payload.planned_state = s
+        row.payload = payload.dump()
+        row.truth = FeedbackTruth(step=outcome).dump()
         row.sim_state = result.post_state
         row.render_s = result.render_s
         db.flush()
@@ -203,7 +215,7 @@ def render_feedback(
                     JobKind.RENDER,
                     session_id,
                     JobKey.feedback_ahead(session_id, nxt),
-                    {"op": JobOp.FEEDBACK, "index": index + 1},
+                    FeedbackRenderJob(op=JobOp.FEEDBACK, index=index + 1).dump(),
                 )
         elif not others_decided and len(todo) > 1:
             jobs.enqueue(
@@ -211,7 +223,7 @@ def render_feedback(
                 JobKind.RENDER,
                 session_id,
                 JobKey.feedback_more(session_id, seq, len(have) + 1),
-                {"op": JobOp.FEEDBACK, "index": index},
+                FeedbackRenderJob(op=JobOp.FEEDBACK, index=index).dump(),
             )
 
 
@@ -221,8 +233,9 @@ def render_preference(
     """Render a preference query's clips: all of them, or only `payload["position"]` (one
     job per clip, so idle render workers render a query's clips in parallel). The query
     turns ready in the transaction that stores its last clip."""
+    spec = PreferenceRenderJob.model_validate(job.payload)
     with transaction(factory) as db:
-        q = db.get(Query, job.payload["query_id"])
+        q = db.get(Query, spec.query_id)
         assert q is not None
         if q.status != QueryStatus.RENDERING:
             return
@@ -232,11 +245,12 @@ def render_preference(
             session.controller = controller_label
         cfg = study_config(session.study)
         values = candidate_values(cfg)
-        shown: list[int] = list(q.truth["shown"])
-        seed, ticks = int(q.payload["clip_seed"]), int(q.payload["clip_ticks"])
+        truth = PreferenceTruth.model_validate(q.truth)
+        payload = PreferencePayload.model_validate(q.payload)
+        shown, seed, ticks = list(truth.shown), payload.clip_seed, payload.clip_ticks
         true_phi, task, qid = session.true_phi, cfg.task, q.id
-        done = {int(k) for k in q.truth.get("parts", {})}
-    only = job.payload.get("position")
+        done = {int(k) for k in truth.parts or {}}
+    only = spec.position
     todo = [p for p in range(len(shown)) if (only is None or p == only) and p not in done]
     for pos in todo:
         t0 = time.perf_counter()
@@ -259,28 +273,32 @@ def _store_preference_clip(
     with transaction(factory) as db:
         q = db.get(Query, qid, with_for_update=True)
         assert q is not None
-        parts: dict[str, Any] = dict(q.truth.get("parts", {}))
+        truth = PreferenceTruth.model_validate(q.truth)
+        parts = dict(truth.parts or {})
         if q.status != QueryStatus.RENDERING or str(pos) in parts:
             return
         i = shown[pos]
         db.add(_clip_row(q.id, pos, c.clip_path, c.clip_key, c.frames, c.fps, c.width, c.height, i))
-        parts[str(pos)] = {
+        part = {
             "candidate_index": i,
             "candidate": values[i],
             "outcome": c.outcome,
             "slices": base64.b64encode(npy_bytes(c.slices)).decode(),
         }
+        parts[str(pos)] = ClipPart.model_validate(part)
         q.render_s = (q.render_s or 0.0) + render_s
+        truth.parts = parts
         if len(parts) < len(shown):
-            q.truth = {**q.truth, "parts": parts}
+            q.truth = truth.dump()
             return
         ordered = [parts[str(p)] for p in range(len(shown))]
-        q.truth = {
-            **{k: v for k, v in q.truth.items() if k != "parts"},
-            "clips": [{k: v for k, v in d.items() if k != "slices"} for d in ordered],
-        }
+        truth.clips = [
+            ClipTruth(candidate_index=d.candidate_index, candidate=d.candidate, outcome=d.outcome)
+            for d in ordered
+        ]
+        q.truth = truth.dump(exclude={"parts"})
         q.slices = npy_bytes(
-            np.concatenate([npy_load(base64.b64decode(d["slices"])) for d in ordered])
+            np.concatenate([npy_load(base64.b64decode(d.slices)) for d in ordered])
         )
         q.status = QueryStatus.READY
         q.ready_at = utcnow()

@@ -13,6 +13,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, object_session, sessionmaker
 
 from server.models import Answer, ModelVersion, Query, Study, StudySession
+from server.payloads import FeedbackPayload, FeedbackTruth, PreferenceTruth, SessionState, StepRow
 from server.schemas import (
     ClipTruth,
     QueryTruthPublic,
@@ -26,7 +27,7 @@ from server.statuses import QueryKind, SessionStatus
 
 
 def session_public(s: StudySession) -> SessionPublic:
-    st = s.state or {}
+    st = SessionState.model_validate(s.state or {})
     db = object_session(s)
     applied = (
         0
@@ -48,9 +49,9 @@ def session_public(s: StudySession) -> SessionPublic:
         created_at=s.created_at,
         completed_at=s.completed_at,
         metrics=SessionMetrics(
-            coverage_by_episode=list(st.get("coverage_by_episode", [])),
-            current_episode_coverage=st.get("current_coverage"),
-            si=[SIPoint(**p) for p in st.get("si", [])],
+            coverage_by_episode=st.coverage_by_episode,
+            current_episode_coverage=st.current_coverage,
+            si=[SIPoint(step=p.step, estimate=p.estimate, error=p.error) for p in st.si],
         ),
     )
 
@@ -71,16 +72,26 @@ def query_truth(db: Session, s: StudySession, q: Query) -> QueryTruthPublic:
         kind=QueryKind(q.kind),
         true_phi=s.true_phi,
     )
-    if q.kind == QueryKind.FEEDBACK and "step" in q.truth:
-        out.step = StepTruth(**q.truth["step"])
-    for clip, info in zip(q.clips, q.truth.get("clips", []), strict=False):
+    if q.kind == QueryKind.FEEDBACK:
+        step = FeedbackTruth.model_validate(q.truth).step
+        if step is not None:
+            out.step = StepTruth(
+                entered_unwiped=step.entered_unwiped,
+                revisit=step.revisit,
+                wall_bump=step.wall_bump,
+                step_index=step.step_index,
+            )
+        return out
+    for clip, info in zip(
+        q.clips, PreferenceTruth.model_validate(q.truth).clips or [], strict=False
+    ):
         out.clips.append(
             ClipTruth(
                 clip_id=clip.id,
                 position=clip.position,
-                candidate_index=info["candidate_index"],
-                candidate=info["candidate"],
-                outcome=info["outcome"],
+                candidate_index=info.candidate_index,
+                candidate=info.candidate,
+                outcome=info.outcome,
             )
         )
     return out
@@ -163,7 +174,7 @@ def _session_rows(db: Session, study_id: str, sid: str) -> Iterator[dict[str, An
     for a, q in answers:
         before = versions.get(a.model_version_before_id or -1)
         after = after_by_answer.get(a.id)
-        row = q.payload.get("row", {})
+        row = _step_row(q)
         yield {
             "study_id": study_id,
             "session_id": sid,
@@ -176,9 +187,9 @@ def _session_rows(db: Session, study_id: str, sid: str) -> Iterator[dict[str, An
             "choice": a.choice,
             "clip_id": a.clip_id,
             "clips": [{"id": c.id, "sha256": c.sha256, "position": c.position} for c in q.clips],
-            "candidates": [c["candidate"] for c in q.truth.get("clips", [])] or None,
-            "move": row.get("move_name"),
-            "grid_state": row.get("state"),
+            "candidates": _candidates(q),
+            "move": row.move_name if row else None,
+            "grid_state": row.state if row else None,
             "planned_with_version": q.model_version_id,
             "model_version_before": before.number if before else None,
             "model_version_after": after.number if after else None,
@@ -193,6 +204,19 @@ def _session_rows(db: Session, study_id: str, sid: str) -> Iterator[dict[str, An
             "render_s": q.render_s,
             "playback_position_s": a.playback_position_s,
         }
+
+
+def _step_row(q: Query) -> StepRow | None:
+    if q.kind != QueryKind.FEEDBACK:
+        return None
+    return FeedbackPayload.model_validate(q.payload).row
+
+
+def _candidates(q: Query) -> list[float] | None:
+    """The Φ values a preference query's clips showed, in position order."""
+    if q.kind != QueryKind.PREFERENCE:
+        return None
+    return [c.candidate for c in PreferenceTruth.model_validate(q.truth).clips or []] or None
 
 
 def export_jsonl(factory: sessionmaker[Session], study_id: str) -> Iterator[bytes]:

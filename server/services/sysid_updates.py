@@ -22,6 +22,17 @@ from core.sysid.slices import slice_dim
 from core.tasks.candidates import CandidateSet
 from core.types import check_task
 from server.models import Answer, Job, ModelVersion, Query, StudySession
+from server.payloads import (
+    AnswerJob,
+    PreferencePayload,
+    PreferenceRenderJob,
+    PreferenceTruth,
+    SessionState,
+    SIParams,
+    SIRecord,
+    update_job,
+)
+from server.schemas import StudyConfig
 from server.services import jobs
 from server.services.blobs import npy_bytes, npy_load
 from server.services.job_keys import JobKey
@@ -79,82 +90,94 @@ def _estimate(model: SIModel, session: StudySession) -> tuple[float, list[float]
 
 
 def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -> Query | None:
+    """Preference query `index`, proposed by SI version `mv`, and a render job per clip."""
     cfg = study_config(session.study)
     if index >= stream_budget(cfg.mode, QueryKind.PREFERENCE, cfg.budget):
         return None
     rng = np.random.default_rng([session.seed, 13, index])
-    k = len(candidate_values(cfg))
-    if cfg.sampling == "uniform":
-        shown = [int(i) for i in rng.choice(k, size=cfg.n_way, replace=False)]
-    else:
-        probs = np.asarray(mv.params["belief"]) + 1e-6
-        shown = [
-            int(i) for i in rng.choice(k, size=cfg.n_way, replace=False, p=probs / probs.sum())
-        ]
-    seq = seq_of(cfg.mode, QueryKind.PREFERENCE, index)
+    shown = _shown(cfg, mv, rng)
+    payload = PreferencePayload(
+        index=index,
+        n=cfg.n_way,
+        clip_seed=int(rng.integers(2**31 - 1)),
+        clip_ticks=cfg.clip_ticks or default_clip_ticks(cfg.task),
+    )
     q = Query(
         session_id=session.id,
-        seq=seq,
+        seq=seq_of(cfg.mode, QueryKind.PREFERENCE, index),
         branch=-1,
         kind=QueryKind.PREFERENCE,
         status=QueryStatus.RENDERING,
         model_version_id=mv.id,
-        payload={
-            "index": index,
-            "n": cfg.n_way,
-            "clip_seed": int(rng.integers(2**31 - 1)),
-            "clip_ticks": cfg.clip_ticks or default_clip_ticks(cfg.task),
-        },
-        truth={"shown": shown},
+        payload=payload.dump(),
+        truth=PreferenceTruth(shown=shown).dump(),
     )
     db.add(q)
     db.flush()
     for pos in range(cfg.n_way):  # one job per clip: render workers share a query
-        jobs.enqueue(
-            db,
-            JobKind.RENDER,
-            session.id,
-            JobKey.preference_clip(q.id, pos),
-            {"op": JobOp.PREFERENCE, "query_id": q.id, "position": pos},
-        )
+        job = PreferenceRenderJob(op=JobOp.PREFERENCE, query_id=q.id, position=pos)
+        jobs.enqueue(db, JobKind.RENDER, session.id, JobKey.preference_clip(q.id, pos), job.dump())
     return q
 
 
+def _shown(cfg: StudyConfig, mv: ModelVersion, rng: np.random.Generator) -> list[int]:
+    """The N candidates a query shows: uniformly, or drawn from `mv`'s belief."""
+    k = len(candidate_values(cfg))
+    if cfg.sampling == "uniform":
+        return [int(i) for i in rng.choice(k, size=cfg.n_way, replace=False)]
+    probs = np.asarray(SIParams.model_validate(mv.params).belief) + 1e-6
+    return [int(i) for i in rng.choice(k, size=cfg.n_way, replace=False, p=probs / probs.sum())]
+
+
 def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> None:
-    """`probe_rollout(task, true_phi, belief, seed, ticks)` -> slices (run by the worker);
+    """Apply a sysid job: a session's first SI version (and query), or one preference.
+    `probe_rollout(task, true_phi, belief, seed, ticks)` -> slices (run by the worker);
     ticks None: the env's whole episode."""
     session = db.get(StudySession, job.session_id)
     assert session is not None and session.true_phi is not None
-    cfg = study_config(session.study)
-    task = check_task(cfg.task)
-    cands = _candidates(session)
-    op = job.payload["op"]
-    if op == JobOp.INIT:
-        if latest_version(db, session.id, ModelKind.SI) is not None:
-            return
-        # The session's own slices: one whole episode in the true env, the controller
-        # believing the prior (the middle of Φ), as Fig 5's sessions (core.sysid.slices.
-        # rollout_slices). A clip-length probe sees mostly the approach, not the contact
-        # that tells desk heights apart, and its estimate drifts.
-        middle = float(cands.values[len(cands) // 2])
-        probe = probe_rollout(task, session.true_phi, middle, session.seed, None)
-        session.probe_slices = npy_bytes(probe)
-        model, label = initial_si_model(task, len(cands), probe, session.seed, settings)
-        est, belief = _estimate(model, session)
-        mv = new_version(
-            db,
-            session,
-            ModelKind.SI,
-            None,
-            None,
-            weights=si_checkpoint(model),
-            estimate=est,
-            params={"belief": belief, "origin": label},
-        )
-        _record_si(session, 0, est)
-        _propose(db, session, mv, 0)
+    payload = update_job(job.payload)
+    if isinstance(payload, AnswerJob):
+        _apply_preference(db, session, payload.answer_id)
+    else:
+        _first_version(db, session, settings, probe_rollout)
+
+
+def _first_version(
+    db: Session, session: StudySession, settings: Settings, probe_rollout: Any
+) -> None:
+    """The session's probe slices, version 0 read on them, and the first query."""
+    if latest_version(db, session.id, ModelKind.SI) is not None:
         return
-    answer = db.get(Answer, job.payload["answer_id"])
+    assert session.true_phi is not None
+    task = check_task(study_config(session.study).task)
+    cands = _candidates(session)
+    # The session's own slices: one whole episode in the true env, the controller
+    # believing the prior (the middle of Φ), as Fig 5's sessions (core.sysid.slices.
+    # rollout_slices). A clip-length probe sees mostly the approach, not the contact
+    # that tells desk heights apart, and its estimate drifts.
+    middle = float(cands.values[len(cands) // 2])
+    probe = probe_rollout(task, session.true_phi, middle, session.seed, None)
+    session.probe_slices = npy_bytes(probe)
+    model, label = initial_si_model(task, len(cands), probe, session.seed, settings)
+    est, belief = _estimate(model, session)
+    mv = new_version(
+        db,
+        session,
+        ModelKind.SI,
+        None,
+        None,
+        weights=si_checkpoint(model),
+        estimate=est,
+        params=SIParams(belief=belief, origin=label).dump(),
+    )
+    _record_si(session, 0, est)
+    _propose(db, session, mv, 0)
+
+
+def _apply_preference(db: Session, session: StudySession, answer_id: str) -> None:
+    """Eq 2/3 for one answer: the next version (unchanged weights when the answer says
+    nothing), its estimate, and the next query."""
+    answer = db.get(Answer, answer_id)
     assert answer is not None
     if db.scalar(select(ModelVersion.id).where(ModelVersion.answer_id == answer.id)):
         return
@@ -163,24 +186,7 @@ def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> 
     parent = latest_version(db, session.id, ModelKind.SI)
     assert parent is not None and parent.weights is not None
     model = si_from_bytes(parent.weights)
-    pa = (
-        PreferenceAnswer.choose(answer.choice)
-        if answer.kind == AnswerKind.CHOICE and answer.choice is not None
-        else PreferenceAnswer("tie" if answer.kind == AnswerKind.TIE else "cant_tell")
-    )
-    # As core's PreferenceSession: update on the session's own slices (its probe rollout in
-    # the true env), the same slices its estimate is read from.
-    assert session.probe_slices is not None
-    loss = apply_preference(
-        model,
-        npy_load(session.probe_slices),
-        q.truth["shown"],
-        pa,
-        loss=cfg.loss,
-        p=cfg.p,
-        lr=cfg.si_lr,
-        max_grad_norm=cfg.si_max_grad_norm,
-    )
+    loss = _fine_tune(session, model, answer, PreferenceTruth.model_validate(q.truth).shown)
     est, belief = _estimate(model, session)
     mv = new_version(
         db,
@@ -191,14 +197,41 @@ def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> 
         weights=si_checkpoint(model) if loss is not None else parent.weights,
         estimate=est,
         loss=loss,
-        params={"belief": belief, "updated": loss is not None},
+        params=SIParams(belief=belief, updated=loss is not None).dump(),
     )
-    _record_si(session, int(q.payload["index"]) + 1, est)
-    _propose(db, session, mv, int(q.payload["index"]) + 1)
+    index = PreferencePayload.model_validate(q.payload).index
+    _record_si(session, index + 1, est)
+    _propose(db, session, mv, index + 1)
+
+
+def _fine_tune(
+    session: StudySession, model: SIModel, answer: Answer, shown: list[int]
+) -> float | None:
+    """`apply_preference` for `answer` on the query that showed `shown`: its loss, or None
+    when the answer left the weights as they were."""
+    cfg = study_config(session.study)
+    pa = (
+        PreferenceAnswer.choose(answer.choice)
+        if answer.kind == AnswerKind.CHOICE and answer.choice is not None
+        else PreferenceAnswer("tie" if answer.kind == AnswerKind.TIE else "cant_tell")
+    )
+    # As core's PreferenceSession: update on the session's own slices (its probe rollout in
+    # the true env), the same slices its estimate is read from.
+    assert session.probe_slices is not None
+    return apply_preference(
+        model,
+        npy_load(session.probe_slices),
+        shown,
+        pa,
+        loss=cfg.loss,
+        p=cfg.p,
+        lr=cfg.si_lr,
+        max_grad_norm=cfg.si_max_grad_norm,
+    )
 
 
 def _record_si(session: StudySession, step: int, est: float) -> None:
-    st = dict(session.state or {})
+    st = SessionState.model_validate(session.state or {})
     err = abs(est - session.true_phi) if session.true_phi is not None else None
-    st["si"] = [*st.get("si", []), {"step": step, "estimate": est, "error": err}]
-    session.state = st
+    st.si = [*st.si, SIRecord(step=step, estimate=est, error=err)]
+    session.state = st.dump()

@@ -18,10 +18,11 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.db import make_engine, make_session_factory, transaction
 from server.models import Job, Query, StudySession, utcnow
+from server.payloads import FeedbackRenderJob, render_job
 from server.services import jobs
 from server.services.job_keys import JobKey
 from server.settings import Settings
-from server.statuses import SHOWN, JobKind, JobOp, JobStatus
+from server.statuses import SHOWN, JobKind, JobStatus
 
 log = logging.getLogger("coachlab.worker")
 Handler = Callable[[sessionmaker[Session], Job], None]
@@ -256,7 +257,7 @@ class Worker:
         beat = _Heartbeat(self.factory, job.id, self.worker_id, self.settings.job_lease_s)
         beat.start()
         try:
-            if job.payload["op"] == JobOp.FEEDBACK:
+            if isinstance(render_job(job.payload), FeedbackRenderJob):
                 render_feedback(self.factory, job, self._feedback, self.label("wipe"))
             else:
                 task = "push" if self._is_push(job) else "wipe"
