@@ -7,6 +7,10 @@ from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
 
+from core.planner.abstract_env import AbstractEnvConfig
+from core.planner.coach import CoachConfig
+from core.sysid.finetune import FinetuneConfig, Sampling
+from core.sysid.training import FinetuneLoss
 from core.types import Task
 from server.statuses import AnswerKind, NextStatus, QueryKind, SessionStatus
 
@@ -39,37 +43,52 @@ class TruePhiRule(Strict):
         return self
 
 
+# A study's defaults are core's (grid and episode, COACH, SI fine-tuning), never a second
+# literal; a comment says where the server's differ, and why.
+_GRID, _COACH, _SI = AbstractEnvConfig(), CoachConfig(), FinetuneConfig()
+
+
 class StudyConfig(Strict):
     """Everything a study fixes besides its name; checked against core's ranges on create."""
 
     task: Task
     mode: Mode = "feedback"
-    grid_rows: int = Field(default=4, description="Grid rows R (feedback steps); 2..12")
-    grid_cols: int = Field(default=4, description="Grid columns C (feedback steps); 2..12")
+    grid_rows: int = Field(default=_GRID.rows, description="Grid rows R (feedback steps); 2..12")
+    grid_cols: int = Field(default=_GRID.cols, description="Grid columns C (feedback steps); 2..12")
     episode_steps: int | None = Field(
-        default=None, ge=1, le=1000, description="Planner steps per episode (default 3·R·C)"
+        default=_GRID.max_steps,
+        ge=1,
+        le=1000,
+        description="Planner steps per episode (default 3·R·C)",
     )
     candidates: list[float] | None = Field(
         default=None,
         description="Candidate set Φ (default: the task's desk heights or cube masses)",
     )
-    n_way: int = Field(default=2, description="Clips per preference query (N)")
-    p: float = Field(default=0.25, description="Encourage percentage p of Eq 2/3")
+    n_way: int = Field(default=_SI.num_shown, description="Clips per preference query (N)")
+    p: float = Field(default=_SI.p, description="Encourage percentage p of Eq 2/3")
     true_phi: TruePhiRule = Field(default_factory=TruePhiRule)
+    # The server's own: core fixes no session length (Fig 5's sessions are 30 steps).
     budget: int = Field(default=30, ge=1, le=2000, description="Queries per session")
-    loss: Literal["soft", "ce"] = "soft"
-    sampling: Literal["uniform", "belief"] = "belief"
-    si_lr: float = Field(default=0.05, gt=0, le=10)
+    loss: FinetuneLoss = _SI.loss
+    # Not core's 'uniform' (Alg 2 as written): mostly-wrong uniform pairs pull SI's mass
+    # away from the truth, so the experiments, and the server, draw pairs from the belief
+    # (docs/learning.md, "Candidate sampling").
+    sampling: Sampling = "belief"
+    si_lr: float = Field(default=_SI.lr, gt=0, le=10)
     si_max_grad_norm: float | None = Field(
-        default=1.0,
+        default=_SI.max_grad_norm,
         gt=0,
         description="Bound on one preference update's gradient norm (null: plain SGD), "
         "as in the experiments (core.sysid.finetune.FinetuneConfig.max_grad_norm)",
     )
-    coach_alpha: float = Field(default=0.3, gt=0, le=100)
-    coach_trace_decay: float = Field(default=0.0, ge=0, lt=1)
+    coach_alpha: float = Field(default=_COACH.alpha, gt=0, le=100)
+    coach_trace_decay: float = Field(default=_COACH.trace_decay, ge=0, lt=1)
     clip_ticks: int | None = Field(
-        default=None, ge=5, le=400, description="Preference clip length in 20 Hz ticks"
+        default=_SI.clip_ticks,
+        ge=5,
+        le=400,
+        description="Preference clip length in 20 Hz ticks",
     )
     seed: int | None = Field(
         default=None,

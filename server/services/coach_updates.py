@@ -29,7 +29,7 @@ from server.payloads import (
 from server.services import jobs
 from server.services.job_keys import JobKey
 from server.services.streams import seq_of, stream_budget
-from server.services.studies import study_config
+from server.services.studies import episode_steps, study_config
 from server.services.versions import latest_version, new_version
 from server.settings import Settings
 from server.statuses import JobKind, JobOp, ModelKind, QueryKind, QueryStatus
@@ -37,9 +37,7 @@ from server.statuses import JobKind, JobOp, ModelKind, QueryKind, QueryStatus
 
 def _grid(session: StudySession) -> tuple[GridSpec, int]:
     cfg = study_config(session.study)
-    spec = GridSpec.for_desk(cfg.grid_rows, cfg.grid_cols)
-    steps = cfg.episode_steps or 3 * spec.n_cells
-    return spec, steps
+    return GridSpec.for_desk(cfg.grid_rows, cfg.grid_cols), episode_steps(cfg)
 
 
 def _coach_cfg(session: StudySession) -> CoachConfig:

@@ -33,7 +33,12 @@ from server.services.coach_updates import likely_moves
 from server.services.job_keys import JobKey
 from server.services.sim import FeedbackGrid, FeedbackSimulator, PreferenceClip, PreferenceSimulator
 from server.services.streams import seq_of, stream_budget
-from server.services.studies import candidate_values, study_config
+from server.services.studies import (
+    candidate_values,
+    desk_height,
+    episode_steps,
+    study_config,
+)
 from server.statuses import (
     CONTROLLER_PENDING,
     DECIDED,
@@ -71,9 +76,8 @@ def _clip_row(
 
 def feedback_grid(session: StudySession) -> FeedbackGrid:
     cfg = study_config(session.study)
-    steps = cfg.episode_steps or 3 * cfg.grid_rows * cfg.grid_cols
-    height = session.true_phi if session.true_phi is not None else 0.81
-    return FeedbackGrid(cfg.grid_rows, cfg.grid_cols, steps, float(height))
+    height = desk_height(session.true_phi)
+    return FeedbackGrid(cfg.grid_rows, cfg.grid_cols, episode_steps(cfg), height)
 
 
 def render_feedback(

@@ -8,6 +8,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from core.planner.abstract_env import AbstractEnvConfig
+from core.planner.grid import GridSpec, GridWorld
 from core.policy.tasks import candidates_for
 from core.sim.params import check_cube_mass, check_desk_height
 from core.sysid.candidates import CandidateSet
@@ -25,6 +26,19 @@ class StudyInvalid(ValueError):
 
 def default_clip_ticks(task: str) -> int:
     return 40 if task == "wipe" else 100
+
+
+def episode_steps(cfg: StudyConfig) -> int:
+    """Planner steps per feedback episode: the study's, else core's default (GridWorld's)."""
+    if cfg.episode_steps is not None:
+        return cfg.episode_steps
+    return GridWorld(GridSpec.for_desk(cfg.grid_rows, cfg.grid_cols)).max_steps
+
+
+def desk_height(true_phi: float | None) -> float:
+    """The desk feedback steps are filmed on: the session's true φ, else (a feedback-only
+    study draws none) core's default desk."""
+    return float(true_phi) if true_phi is not None else AbstractEnvConfig().desk_height
 
 
 def candidate_values(cfg: StudyConfig) -> list[float]:
