@@ -25,7 +25,7 @@ import httpx
 import numpy as np
 from sqlalchemy import select
 
-TOKEN = "bench-load-researcher-token"
+TOKEN = "bench-load-researcher-token-0123456789"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

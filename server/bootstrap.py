@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hmac
 from pathlib import Path
 
 from alembic import command
@@ -9,9 +10,15 @@ from alembic.config import Config
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
-from server.db import make_engine, transaction
+from server.db import lock_schema, make_engine, transaction
 from server.models import Researcher, Study
-from server.security import hash_token
+from server.security import (
+    RESEARCHER_SECRETS,
+    SCRYPT_PREFIX,
+    hash_secret,
+    hash_token,
+    verify_secret,
+)
 from server.services.studies import ensure_demo_studies
 from server.settings import Settings
 
@@ -36,18 +43,51 @@ def migrate(settings: Settings) -> None:
     engine.dispose()
 
 
+def salted_researchers(db: Session) -> list[tuple[Researcher, str]]:
+    """(row, stored hash) of every researcher whose secret is stored salted (operator
+    secrets), oldest first."""
+    rows = db.scalars(
+        select(Researcher)
+        .where(Researcher.token_hash.startswith(SCRYPT_PREFIX, autoescape=True))
+        .order_by(Researcher.created_at, Researcher.id)
+    )
+    return [(r, r.token_hash) for r in rows]
+
+
+def researcher_for_token(db: Session, token: str) -> Researcher | None:
+    """The researcher a presented bearer token belongs to, or None: a generated token by
+    its SHA-256 (one indexed lookup), an operator secret by scrypt, remembered for a
+    while after a match (`server/security.py: VerifiedSecrets`)."""
+
+    def by_hash(h: str) -> Researcher | None:
+        r = db.scalar(select(Researcher).where(Researcher.token_hash == h))
+        return r if r is not None and hmac.compare_digest(r.token_hash, h) else None
+
+    return RESEARCHER_SECRETS.find(token, by_hash, lambda: salted_researchers(db))
+
+
 def ensure_researcher(db: Session, settings: Settings) -> Researcher:
-    h = hash_token(settings.researcher_token)
-    r = db.scalar(select(Researcher).where(Researcher.token_hash == h))
+    """The researcher row of the configured secret (made on first start), its secret
+    stored salted: a row stored by an earlier version as plain SHA-256 is rewritten."""
+    secret = settings.researcher_token
+    r = db.scalar(select(Researcher).where(Researcher.token_hash == hash_token(secret)))
+    if r is not None:
+        r.token_hash = hash_secret(secret)  # upgrade a legacy unsalted row in place
+    else:
+        r = next((row for row, h in salted_researchers(db) if verify_secret(secret, h)), None)
     if r is None:
-        r = Researcher(name="researcher", token_hash=h)
+        r = Researcher(name="researcher", token_hash=hash_secret(secret))
         db.add(r)
-        db.flush()
+    db.flush()
+    RESEARCHER_SECRETS.remember(secret, r.token_hash)  # this process's requests skip scrypt
     return r
 
 
 def bootstrap(settings: Settings, factory: sessionmaker[Session], demo: bool = True) -> list[Study]:
-    """Researcher row for the configured token, and demo studies if the store has none."""
+    """Researcher row for the configured token, and demo studies if the store has none.
+
+    Under `lock_schema`: servers starting at once on one database make one row each."""
     with transaction(factory) as db:
+        lock_schema(db)
         researcher = ensure_researcher(db, settings)
         return ensure_demo_studies(db, researcher) if demo else []

@@ -14,7 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Connection, Engine, create_engine, event, text
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.settings import Settings
@@ -113,6 +113,26 @@ def make_engine(settings: Settings) -> Engine:
         event.listen(engine, name, _reclaim)
 
     return engine
+
+
+SCHEMA_LOCK_KEY = int.from_bytes(b"coachlab", "big")
+"""PostgreSQL advisory lock key (a fixed bigint) held while migrating and bootstrapping."""
+
+
+def lock_schema(conn: Connection | Session) -> None:
+    """Serialise start-up work (migrations, the operator's researcher row, demo studies)
+    between processes on one database, until the current transaction ends (begun here
+    if none is open).
+
+    PostgreSQL: `pg_advisory_xact_lock` on a fixed key; a second process waits here
+    until the first commits, then sees its work. SQLite: every transaction of
+    `make_engine`'s engines starts with BEGIN IMMEDIATE, which already admits one writer
+    per database file, so executing any statement serialises."""
+    bind = conn.get_bind() if isinstance(conn, Session) else conn
+    if bind.dialect.name == "postgresql":
+        conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": SCHEMA_LOCK_KEY})
+    elif bind.dialect.name == "sqlite":
+        conn.execute(text("SELECT 1"))  # begins the transaction: BEGIN IMMEDIATE
 
 
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:

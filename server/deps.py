@@ -11,6 +11,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.bootstrap import researcher_for_token
 from server.db import WriterBusy
 from server.models import Researcher, StudySession
 from server.security import hash_token, looks_like_token, token_matches
@@ -95,9 +96,8 @@ def get_researcher(db: SessionDep, creds: Credentials) -> Researcher:
     """The researcher whose token this is; it sees and changes only its own studies."""
     if creds is None or not looks_like_token(creds.credentials):
         raise _unauthorized("researcher")
-    token = creds.credentials
-    r = db.scalar(select(Researcher).where(Researcher.token_hash == hash_token(token)))
-    if r is None or not token_matches(token, r.token_hash):
+    r = researcher_for_token(db, creds.credentials)  # generated: SHA-256; operator: scrypt
+    if r is None:
         raise _unauthorized("researcher")
     return r
 

@@ -11,6 +11,30 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 DEFAULT_RESEARCHER_TOKEN = "changethis"
 """Accepted only with environment=development (and printed by `coachlab serve`)."""
+SECRET_MIN_LENGTH = 32
+SECRET_MIN_DISTINCT = 10
+"""Outside development the operator's secret needs this many characters, this many of
+them different ("password", "aaaa...", "abcabc..." are refused)."""
+SECRET_RULE = (
+    f"outside environment=development it must be at least {SECRET_MIN_LENGTH} characters "
+    f"with at least {SECRET_MIN_DISTINCT} different ones, e.g. the output of "
+    "`python -c 'import secrets; print(secrets.token_urlsafe(32))'`"
+)
+
+
+def secret_problem(secret: str, environment: str) -> str | None:
+    """Why `secret` cannot be the researcher token in `environment` (None: it can). Says
+    its length and the rule, never the secret itself."""
+    if environment == "development":
+        return None if len(secret) >= 8 else f"is {len(secret)} characters; the minimum is 8"
+    if secret == DEFAULT_RESEARCHER_TOKEN:
+        return f"still has its development default; {SECRET_RULE}"
+    if len(secret) < SECRET_MIN_LENGTH:
+        return f"is {len(secret)} characters; {SECRET_RULE}"
+    if len(set(secret)) < SECRET_MIN_DISTINCT:
+        return f"has only {len(set(secret))} different characters; {SECRET_RULE}"
+    return None
+
 
 Environment = Literal["development", "test", "production"]
 
@@ -19,7 +43,11 @@ class Settings(BaseSettings):
     """Everything configurable, read from COACHLAB_* environment variables (or a .env file)."""
 
     model_config = SettingsConfigDict(
-        env_prefix="COACHLAB_", env_file=".env", env_ignore_empty=True, extra="ignore"
+        env_prefix="COACHLAB_",
+        env_file=".env",
+        env_ignore_empty=True,
+        extra="ignore",
+        hide_input_in_errors=True,  # a refused setting's error never repeats its value
     )
 
     environment: Environment = "development"
@@ -31,7 +59,9 @@ class Settings(BaseSettings):
     models_dir: Path | None = None
     """Pretrained checkpoints (π_actual, SI); default: core's `models/` (or COACHLAB_MODELS_DIR)."""
     researcher_token: str = DEFAULT_RESEARCHER_TOKEN
-    """Bearer token of the bootstrap researcher; hashed at rest."""
+    """Bearer token of the bootstrap researcher, chosen by the operator: outside
+    development 32+ characters, 10+ of them different (`secret_problem`); stored salted
+    and slow (scrypt, `server/security.py`)."""
     host: str = "127.0.0.1"
     port: int = 8000
     cors_origins: list[str] = Field(default_factory=list)
@@ -51,14 +81,12 @@ class Settings(BaseSettings):
     """Retry-After (s) on a 202 'rendering' reply to GET next."""
 
     @model_validator(mode="after")
-    def _refuse_default_secrets(self) -> Self:
-        if self.environment != "development" and self.researcher_token == DEFAULT_RESEARCHER_TOKEN:
+    def _refuse_weak_secrets(self) -> Self:
+        problem = secret_problem(self.researcher_token, self.environment)
+        if problem is not None:
             raise ValueError(
-                "COACHLAB_RESEARCHER_TOKEN still has its default value "
-                f"{DEFAULT_RESEARCHER_TOKEN!r}: set a secret for environment={self.environment!r}"
+                f"COACHLAB_RESEARCHER_TOKEN {problem} (environment={self.environment!r})"
             )
-        if len(self.researcher_token) < 8:
-            raise ValueError("COACHLAB_RESEARCHER_TOKEN must be at least 8 characters")
         return self
 
     @property

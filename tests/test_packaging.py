@@ -24,7 +24,7 @@ import pytest
 from tests.support.harness import free_port, wait_healthy
 
 ROOT = Path(__file__).resolve().parents[1]
-TOKEN = "packaging-researcher-token"
+TOKEN = "packaging-researcher-token-0123456789"
 PIP = (sys.executable, "-m", "pip")
 PACKAGES = ("coachlab", "core", "server")
 """What the wheel installs ([tool.setuptools.packages.find] in pyproject.toml)."""

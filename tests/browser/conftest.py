@@ -20,7 +20,7 @@ import pytest
 from tests.support.harness import free_port, wait_healthy
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts" / "screenshots"
-TOKEN = "browser-researcher-token"
+TOKEN = "browser-researcher-token-0123456789"
 CHROMIUM_ARGS = [
     "--no-sandbox",
     "--disable-gpu",

@@ -32,7 +32,7 @@ from server.settings import Settings
 from server.statuses import JobKind, JobStatus, SessionStatus
 from tests.support.harness import free_port
 
-TOKEN = "cluster-researcher-token"
+TOKEN = "cluster-researcher-token-0123456789"
 KINDS = ("render", "coach", "sysid")
 
 

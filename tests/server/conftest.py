@@ -25,7 +25,7 @@ from server.settings import Settings
 from server.workers.runner import Worker
 from tests.support.postgres import PostgresServer, find_pg_bin
 
-TOKEN = "test-researcher-token"
+TOKEN = "test-researcher-token-0123456789"
 BACKENDS = ("sqlite", "postgres")
 
 

@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.app import create_app
 from server.db import transaction
 from server.models import Researcher
-from server.security import clip_path, hash_token
+from server.security import clip_path, hash_token, is_salted, verify_secret
 from server.services.researchers import add_researcher
 from server.settings import Settings
 from tests.server.conftest import Workers, preference_study
@@ -267,7 +267,9 @@ def _tokens_are_random_and_hashed_at_rest(
     assert len(token) >= 43  # 256 bits, URL-safe base64
     with factory() as db:
         hashes = set(db.scalars(select(Researcher.token_hash)))
-        assert hash_token(world.headers["researcher"]["Authorization"].split()[1]) in hashes
+        operator = world.headers["researcher"]["Authorization"].split()[1]
+        assert hash_token(operator) not in hashes and operator not in hashes  # salted, slow
+        assert sum(verify_secret(operator, h) for h in hashes if is_salted(h)) == 1
         from server.models import StudySession
 
         rows = db.scalars(select(StudySession.token_hash)).all()
@@ -406,7 +408,7 @@ def _researcher_add_cli_makes_a_working_scoped_token(
 
     monkeypatch.setenv("COACHLAB_ENVIRONMENT", "test")
     monkeypatch.setenv("COACHLAB_DATABASE_URL", settings.database_url)
-    monkeypatch.setenv("COACHLAB_RESEARCHER_TOKEN", "unused-by-this-command")
+    monkeypatch.setenv("COACHLAB_RESEARCHER_TOKEN", "unused-by-this-command-0123456789")
     capsys.readouterr()
     assert main(["researcher", "add", "third lab", "--json"]) == 0
     made = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

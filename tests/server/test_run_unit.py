@@ -21,7 +21,7 @@ def _settings(tmp_path: Path) -> Settings:
         environment="test",
         database_url=f"sqlite:///{tmp_path / 'units.db'}",
         data_dir=tmp_path / "data",
-        researcher_token="unit-test-researcher-token",
+        researcher_token="unit-test-researcher-token-0123456789",
     )
 
 

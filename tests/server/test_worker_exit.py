@@ -9,11 +9,12 @@ from pathlib import Path
 
 from server.bootstrap import migrate
 from server.settings import Settings
+from tests.server.conftest import TOKEN
 
 
 def test_worker_whose_parent_died_during_its_start_exits(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'coachlab.db'}"
-    migrate(Settings(environment="test", database_url=url, researcher_token="t" * 32))
+    migrate(Settings(environment="test", database_url=url, researcher_token=TOKEN))
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()  # a parent that is already gone when the worker reads its parent's pid
     env = {
@@ -21,7 +22,7 @@ def test_worker_whose_parent_died_during_its_start_exits(tmp_path: Path) -> None
         "COACHLAB_ENVIRONMENT": "test",
         "COACHLAB_DATABASE_URL": url,
         "COACHLAB_DATA_DIR": str(tmp_path / "data"),
-        "COACHLAB_RESEARCHER_TOKEN": "t" * 32,
+        "COACHLAB_RESEARCHER_TOKEN": TOKEN,
     }
     cmd = [sys.executable, "-m", "coachlab.cli", "worker", "coach", "--exit-with-parent"]
     worker = subprocess.Popen(

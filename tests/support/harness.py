@@ -65,7 +65,7 @@ class Served:
 @contextmanager
 def serve_subprocess(
     root: Path | None = None,
-    token: str = "harness-researcher-token",
+    token: str = "harness-researcher-token-0123456789",
     startup_s: float = 60.0,
     models_dir: Path | None = None,
     extra_env: dict[str, str] | None = None,
