@@ -51,13 +51,19 @@ class Settings(BaseSettings):
     )
 
     environment: Environment = "development"
-    database_url: str = "sqlite:///data/coachlab.db"
-    """SQLAlchemy URL; SQLite runs in WAL mode, PostgreSQL (postgresql+psycopg://...) scales."""
+    database_url: str = ""
+    """SQLAlchemy URL; SQLite runs in WAL mode, PostgreSQL (postgresql+psycopg://...) scales.
+    Default: SQLite at data_dir/coachlab.db."""
     data_dir: Path = Path("data")
+    """Where all state goes unless a setting says otherwise: the SQLite database and the
+    clips. (Pretrained checkpoints are not state: see models_dir.)"""
     clips_dir: Path | None = None
     """Content-addressed clip store; default data_dir/clips."""
     models_dir: Path | None = None
-    """Pretrained checkpoints (π_actual, SI); default: core's `models/` (or COACHLAB_MODELS_DIR)."""
+    """Pretrained checkpoints (π_actual, SI); default: core's `models/` (or COACHLAB_MODELS_DIR).
+    Not under data_dir on purpose: checkpoints are build artefacts that `coachlab
+    pretrain` writes to core's `models/` and every deployment may share (docker-compose
+    gives them their own volume), not state of one deployment."""
     researcher_token: str = DEFAULT_RESEARCHER_TOKEN
     """Bearer token of the bootstrap researcher, chosen by the operator: outside
     development 32+ characters, 10+ of them different (`secret_problem`); stored salted
@@ -79,6 +85,12 @@ class Settings(BaseSettings):
     long; a live worker renews its lease every lease/3 s."""
     retry_after_s: int = 1
     """Retry-After (s) on a 202 'rendering' reply to GET next."""
+
+    @model_validator(mode="after")
+    def _derive_default_paths(self) -> Self:
+        if not self.database_url:
+            self.database_url = f"sqlite:///{(self.data_dir / 'coachlab.db').as_posix()}"
+        return self
 
     @model_validator(mode="after")
     def _refuse_weak_secrets(self) -> Self:

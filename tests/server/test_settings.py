@@ -1,8 +1,12 @@
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from pydantic import ValidationError
 
+from server.bootstrap import migrate
+from server.db import sqlite_path
 from server.settings import DEFAULT_RESEARCHER_TOKEN, Settings
 
 STRONG = "Yx3-vQ9_tR2mK7pL0aZ8wE5nB1cD4fG6hJ"
@@ -80,3 +84,29 @@ def test_serve_start_up_error_names_the_rule_not_the_token(
     assert main(["serve", "--no-pretrain", "--no-workers"]) == 2
     err = capsys.readouterr().err
     assert "COACHLAB_RESEARCHER_TOKEN is 11 characters" in err and "s3cr3t-pa55" not in err
+
+
+def test_data_dir_alone_moves_the_database_and_the_clips(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("COACHLAB_DATABASE_URL", raising=False)
+    monkeypatch.delenv("COACHLAB_CLIPS_DIR", raising=False)
+    monkeypatch.setenv("COACHLAB_DATA_DIR", str(tmp_path / "state"))
+    s = Settings(_env_file=None)  # type: ignore[call-arg]
+    assert s.database_url == f"sqlite:///{tmp_path / 'state' / 'coachlab.db'}"
+    path = sqlite_path(s.database_url)
+    assert path is not None and path.parent == tmp_path / "state"
+    assert s.clip_root == tmp_path / "state" / "clips"
+    migrate(s)  # the file really lands there
+    assert (tmp_path / "state" / "coachlab.db").is_file()
+
+
+def test_an_explicit_database_url_still_wins(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("COACHLAB_DATA_DIR", str(tmp_path / "state"))
+    monkeypatch.setenv("COACHLAB_DATABASE_URL", f"sqlite:///{tmp_path / 'elsewhere.db'}")
+    assert Settings(_env_file=None).database_url.endswith("/elsewhere.db")  # type: ignore[call-arg]
+    assert Settings(data_dir=Path("d"), _env_file=None).database_url.endswith("/elsewhere.db")  # type: ignore[call-arg]
+    monkeypatch.delenv("COACHLAB_DATABASE_URL")
+    assert Settings(data_dir=Path("d"), _env_file=None).database_url == "sqlite:///d/coachlab.db"  # type: ignore[call-arg]
