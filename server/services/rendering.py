@@ -86,7 +86,7 @@ def render_feedback(
     """Render one branch of feedback query `index`: the one a 'rendering' query waits for
     (its move is decided), else, speculatively, the likeliest possible move not rendered
     yet. A speculative job renders one branch and re-enqueues itself for the next, so a
-    needed job (claimed first, see `server.workers.runner.claim_render`) never waits
+    needed job (claimed first, see `server.services.jobs.claim_render`) never waits
     behind more than one speculative branch. Only a step that directly follows the
     previous feedback step is rendered ahead (mode 'feedback'): in mode 'both' a
     preference comes in between, and the step is rendered once its move is known."""

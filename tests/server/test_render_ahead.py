@@ -12,8 +12,8 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.models import Clip, Job, Query, StudySession
+from server.services.jobs import claim_render
 from server.statuses import QueryStatus
-from server.workers.runner import claim_render
 from tests.server.conftest import Workers, feedback_study
 
 
