@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from server.services.jobs import JOB_KINDS
+from server.statuses import JobKind
 
 CLI = (sys.executable, "-m", "coachlab.cli")
 """How `coachlab serve` starts its pretraining and render worker subprocesses."""
@@ -125,8 +126,8 @@ def _serve(args: argparse.Namespace) -> int:
     if args.no_workers:
         workers = []
     elif args.render_workers > 0:
-        workers = start_threads(settings, ("coach", "sysid"))
-        cmd = [*CLI, "worker", "render", "--exit-with-parent"]
+        workers = start_threads(settings, (JobKind.COACH, JobKind.SYSID))
+        cmd = [*CLI, "worker", JobKind.RENDER, "--exit-with-parent"]
         cmd += ["--parent-pid", str(os.getpid())]
         procs = [subprocess.Popen(cmd) for _ in range(args.render_workers)]
     else:
