@@ -29,8 +29,13 @@ class AdmittanceGains:
     """Desired damping D_d (N·s/m); near critical for the stiffness below."""
     stiffness: FloatArray = field(default_factory=lambda: np.array([np.inf, np.inf, 500.0]))
     """Desired stiffness K_d (N/m); wiping is compliant on z only by default."""
+    force_limit: float = float("inf")
+    """Saturation F_max of the spring force K_d·e on each compliant axis (N); inf: plain
+    Eq 7."""
 
     def __post_init__(self) -> None:
+        if not self.force_limit > 0.0:
+            raise ValueError(f"admittance force_limit={self.force_limit} must be positive")
         for name in ("mass", "damping", "stiffness"):
             arr = np.asarray(getattr(self, name), dtype=float)
             if arr.shape != (3,):
@@ -47,6 +52,7 @@ def _admittance_kernel(
     damping: FloatArray,
     stiffness: FloatArray,
     active: NDArray[np.bool_],
+    force_limit: float,
     dt: float,
     offset: FloatArray,
     offset_vel: FloatArray,
@@ -57,7 +63,8 @@ def _admittance_kernel(
             offset[i] = 0.0
             offset_vel[i] = 0.0
             continue
-        acc = (f_ext[i] - damping[i] * offset_vel[i] - stiffness[i] * offset[i]) / mass[i]
+        spring = min(max(stiffness[i] * offset[i], -force_limit), force_limit)
+        acc = (f_ext[i] - damping[i] * offset_vel[i] - spring) / mass[i]
         offset_vel[i] += dt * acc
         offset[i] += dt * offset_vel[i]
 
@@ -98,6 +105,7 @@ class AdmittanceController:
             g.damping,
             self._k,
             self.active,
+            float(g.force_limit),
             self.dt,
             self.offset,
             self.offset_vel,

@@ -40,6 +40,15 @@ class StackConfig:
     """Physics steps per admittance + IK update (5 -> 100 Hz at 500 Hz physics)."""
     ik_iterations: int = 1
     """DLS iterations per IK update; warm-starting makes one enough while tracking."""
+    max_compliant_speed: float = float("inf")
+    """Bound on x_0's speed along each admittance-compliant axis (m/s). A trajectory
+    point driven into a rigid surface at speed v adds D_d·v to the contact force on top
+    of the spring's (at most `AdmittanceGains.force_limit`), so bounding both bounds
+    the force for any commanded depth and speed."""
+
+    def __post_init__(self) -> None:
+        if not self.max_compliant_speed > 0.0:
+            raise ValueError(f"max_compliant_speed={self.max_compliant_speed} must be > 0")
 
 
 @dataclass
@@ -113,6 +122,12 @@ class ControlStack:
             )
         self.spd = SPDController(cfg.spd, self.dt, TORQUE_LIMITS, cfg.gravity_compensation)
         self.admittance = AdmittanceController(cfg.admittance, self.dt * cfg.decimation)
+        bounded = self.admittance.active & bool(np.isfinite(cfg.max_compliant_speed))
+        self._speed_bound: FloatArray | None = (
+            np.where(bounded, cfg.max_compliant_speed, np.inf)
+            if cfg.use_admittance and bounded.any()
+            else None
+        )
         self.ik = DampedLeastSquaresIK(m, scene.tool_site, scene.dof_slice, scene.qpos_slice)
         self._M = np.zeros((m.nv, m.nv))
         # Views into MjData stay valid for the data's lifetime: build them once.
@@ -203,7 +218,11 @@ class ControlStack:
         scene = self.scene
         n_updates = self.steps_per_tick // cfg.decimation
         x0_start = self.x0.copy()
-        delta = (np.asarray(x0_next, dtype=float) - x0_start) / n_updates
+        target = np.asarray(x0_next, dtype=float)
+        if self._speed_bound is not None:
+            step = self._speed_bound * cfg.policy_dt
+            target = x0_start + np.clip(target - x0_start, -step, step)
+        delta = (target - x0_start) / n_updates
         fz = np.zeros(n_updates) if log else None
         contact_fz = np.zeros(n_updates) if log else None
         q_target, x0, x_des = self.q_target, self.x0, self.x_des
@@ -220,7 +239,7 @@ class ControlStack:
                 fz[k] = f_ext[2]
                 contact_fz[k] = self.tool_contact_fz()
             self.physics_steps(cfg.decimation, ctrl_log, k * cfg.decimation)
-        x0[:] = x0_next
+        x0[:] = target
         if fz is None or contact_fz is None:
             return None
         return TickLog(fz=fz, contact_fz=contact_fz)

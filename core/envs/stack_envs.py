@@ -50,14 +50,26 @@ K lets the pusher ring against a heavy cube's stick-slip, overdamping calms it."
 """MuJoCo noslip solver iterations in the push scene (see `PushEnv`)."""
 
 
+WIPE_FORCE_LIMIT = 30.0
+"""Saturation of the wipe admittance's z spring (N): however deep x_0 is commanded the
+steady press stays at min(K_d·depth, 30 N)."""
+WIPE_APPROACH_SPEED = 0.10
+"""Bound on x_0's z speed in the wipe stack (m/s, two thirds of the policy's top
+speed). The damping adds D_d·v = 12 N on top of the spring's 30 N once pressing, and
+first contact at this speed stays below 45 N; at 0.15 m/s the impact alone reached
+55-59 N (Fig 6 trajectories, desired height 0.60 m)."""
+
+
 def wipe_stack_config() -> StackConfig:
-    """Compliant on z only: the sponge presses with about K_d · depth."""
+    """Compliant on z only: the sponge presses with about K_d · depth, force-limited."""
     return StackConfig(
         admittance=AdmittanceGains(
             mass=np.array([2.0, 2.0, 2.0]),
             damping=np.array([120.0, 120.0, 120.0]),
             stiffness=np.array([np.inf, np.inf, 500.0]),
-        )
+            force_limit=WIPE_FORCE_LIMIT,
+        ),
+        max_compliant_speed=WIPE_APPROACH_SPEED,
     )
 
 

@@ -1,9 +1,11 @@
 """Fig 6: contact force of SPD position control alone vs admittance + SPD.
 
-The same seeded random trajectory over the desk (top at 0.81 m) is run at each
-desired tool height (0.72 ... 0.80 m, i.e. 1 to 9 cm *into* the desk), once with the
-compliant target of Eq 7 and once with SPD tracking x_0 directly. The z force is the
-flange sensor's bias-corrected reading, as in the paper.
+The same seeded random trajectories over the desk (top at 0.81 m) are run at each
+desired tool height (0.60 ... 0.80 m, i.e. 1 to 21 cm *into* the desk), once with the
+compliant target of Eq 7 (force-limited, approach speed bounded: `wipe_stack_config`)
+and once with SPD tracking x_0 directly. The z force is the flange sensor's
+bias-corrected reading, as in the paper. Mean and std are over the samples after the
+descent; the max is over every sample of the run, first contact included.
 """
 
 from __future__ import annotations
@@ -23,7 +25,9 @@ from core.sim.params import DESK_HEIGHT_DEFAULT, WORKSPACE_X, WORKSPACE_Y
 from core.sim.scene import Scene
 from core.types import FloatArray
 
-DESIRED_HEIGHTS = (0.72, 0.74, 0.76, 0.78, 0.80)
+DESIRED_HEIGHTS = (0.60, 0.62, 0.64, 0.66, 0.68, 0.70, 0.72, 0.74, 0.76, 0.78, 0.80)
+TRAJECTORY_SEEDS = 3
+"""Random trajectories per height (seeds seed, seed + 1, ...)."""
 CONTROLLERS = ("spd", "admittance")
 
 
@@ -32,7 +36,7 @@ class Fig6Config:
     """Trajectory and timing of the comparison."""
 
     duration: float = 8.0
-    """Seconds of trajectory after the descent, per run."""
+    """Seconds of trajectory after the nominal descent, per run."""
     descent: float = 1.0
     """Seconds to lower x_0 from the start height to the desired height."""
     speed: float = 0.08
@@ -57,8 +61,9 @@ def random_trajectory(cfg: Fig6Config, rng: np.random.Generator, policy_dt: floa
 
 def run_one(
     xy: FloatArray, desired_height: float, use_admittance: bool, cfg: Fig6Config
-) -> FloatArray:
-    """Fz samples (N, + = desk pushing up) after the descent, at the admittance rate."""
+) -> tuple[FloatArray, FloatArray]:
+    """Fz samples (N, + = desk pushing up) at the admittance rate: (after the descent,
+    the whole run including the descent and first contact)."""
     scene = Scene("wipe")
     scene.set_desk_height(DESK_HEIGHT_DEFAULT)
     stack_cfg = wipe_stack_config()
@@ -68,47 +73,59 @@ def run_one(
     stack.settle_to(np.array([xy[0, 0], xy[0, 1], z_start]))
     descent_ticks = round(cfg.descent / stack_cfg.policy_dt)
     samples: list[FloatArray] = []
-    for k, (x, y) in enumerate(xy):
+    arrived: int | None = None
+    for x, y in xy:
+        k = len(samples)
         frac = min(1.0, (k + 1) / descent_ticks)
         z = z_start + frac * (desired_height - z_start)
         log = stack.tick(np.array([x, y, z]), log=True)
         assert log is not None
-        if k >= descent_ticks:
-            samples.append(log.fz)
-    fz = np.concatenate(samples)
-    if not np.isfinite(fz).all():
+        samples.append(log.fz)
+        # The descent ends once x_0 is at the desired height (the stack may bound its
+        # speed, so deep targets take longer than `descent`).
+        if arrived is None and k + 1 >= descent_ticks and stack.x0[2] <= desired_height + 1e-9:
+            arrived = k + 1
+    whole = np.concatenate(samples)
+    if not np.isfinite(whole).all():
         raise RuntimeError("simulation diverged (non-finite force)")
-    return fz
+    if arrived is None or arrived >= len(samples):
+        raise RuntimeError(f"x_0 did not reach {desired_height} m before the trajectory ended")
+    return np.concatenate(samples[arrived:]), whole
 
 
 def run(out: Path, quick: bool = False, seed: int = 0) -> dict[str, Any]:
     """Run both controllers at every desired height; write CSV, PNG and summary."""
-    cfg = Fig6Config(duration=1.5, n_waypoints=4) if quick else Fig6Config()
-    rng = np.random.default_rng(seed)
-    xy = random_trajectory(cfg, rng, wipe_stack_config().policy_dt)
+    cfg = Fig6Config(duration=3.0, n_waypoints=4) if quick else Fig6Config()
+    heights = (0.60, 0.70, 0.80) if quick else DESIRED_HEIGHTS
+    seeds = [seed + i for i in range(1 if quick else TRAJECTORY_SEEDS)]
+    dt = wipe_stack_config().policy_dt
+    trajectories = [random_trajectory(cfg, np.random.default_rng(s), dt) for s in seeds]
     stats: dict[str, dict[str, list[float]]] = {
         c: {"mean_fz": [], "std_fz": [], "max_fz": []} for c in CONTROLLERS
     }
     rows = []
-    jobs = [(h, c) for h in DESIRED_HEIGHTS for c in CONTROLLERS]
+    jobs = [(h, c) for h in heights for c in CONTROLLERS]
     for height, controller in tqdm(jobs, desc="fig6", unit="run"):
-        fz = np.abs(run_one(xy, height, controller == "admittance", cfg))
+        runs = [run_one(xy, height, controller == "admittance", cfg) for xy in trajectories]
+        fz = np.abs(np.concatenate([after for after, _ in runs]))
+        peak = max(float(np.abs(whole).max()) for _, whole in runs)
         stats[controller]["mean_fz"].append(float(fz.mean()))
         stats[controller]["std_fz"].append(float(fz.std()))
-        stats[controller]["max_fz"].append(float(fz.max()))
+        stats[controller]["max_fz"].append(peak)
         rows.append(
             {
                 "desired_height": height,
                 "controller": controller,
                 "mean_fz": fz.mean(),
                 "std_fz": fz.std(),
-                "max_fz": fz.max(),
+                "max_fz": peak,
                 "samples": fz.size,
             }
         )
     summary: dict[str, Any] = {
         "table_height": DESK_HEIGHT_DEFAULT,
-        "desired_heights": list(DESIRED_HEIGHTS),
+        "desired_heights": list(heights),
+        "trajectory_seeds": seeds,
         "spd": stats["spd"],
         "admittance": stats["admittance"],
         "safety_threshold": SAFE_MAX_FORCE,
@@ -136,7 +153,7 @@ def _plot(path: Path, summary: dict[str, Any]) -> None:
     import matplotlib.pyplot as plt
 
     heights = np.array(summary["desired_heights"])
-    width = 0.008
+    width = 0.4 * float(np.min(np.diff(heights))) if heights.size > 1 else 0.008
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
     for offset, key, label, color in (
         (-width / 2, "spd", "SPD position control", "#c0504d"),

@@ -78,3 +78,20 @@ def test_admittance_rejects_bad_gains_and_unstable_rates() -> None:
         AdmittanceGains(stiffness=np.array([1.0, 2.0]))
     with pytest.raises(ValueError, match="too stiff"):
         AdmittanceController(AdmittanceGains(stiffness=np.array([1e6, 1e6, 1e6])), dt=0.01)
+
+
+def test_force_limit_saturates_the_spring_only_above_the_limit() -> None:
+    def settle(force: float, limit: float) -> float:
+        gains = AdmittanceGains(force_limit=limit)
+        ctl = AdmittanceController(gains, 0.01)
+        for _ in range(2000):
+            e = ctl.update(np.array([0.0, 0.0, force]))
+        return float(e[2])
+
+    # Below the limit Eq 7 is unchanged: e = F / K.
+    assert abs(settle(10.0, 30.0) - settle(10.0, float("inf"))) < 1e-9
+    assert abs(settle(10.0, 30.0) - 10.0 / 500.0) < 1e-4
+    # Above it the offset keeps yielding (20 s at (F - F_max) / D = 0.083 m/s).
+    assert settle(40.0, 30.0) > 1.0
+    with pytest.raises(ValueError, match="force_limit"):
+        AdmittanceGains(force_limit=0.0)
