@@ -3,6 +3,8 @@
 SQLite transactions start with BEGIN IMMEDIATE, so a read-then-write transaction
 (claiming a job, promoting a query) never fails on a stale snapshot: writers queue
 on the busy timeout instead. PostgreSQL uses row locks (FOR UPDATE SKIP LOCKED).
+SQLite runs with synchronous=FULL by default (`Settings.sqlite_synchronous`): a commit,
+and so an acknowledged answer, is on disk before it is reported, power loss included.
 """
 
 from __future__ import annotations
@@ -49,13 +51,14 @@ def make_engine(settings: Settings) -> Engine:
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
     engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30})
+    synchronous = {"FULL": "FULL", "NORMAL": "NORMAL"}[settings.sqlite_synchronous]
 
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_conn: Any, _record: Any) -> None:
         dbapi_conn.isolation_level = None  # let SQLAlchemy's "begin" event issue BEGIN
         cur = dbapi_conn.cursor()
         cur.execute("PRAGMA journal_mode=WAL")
-        cur.execute("PRAGMA synchronous=NORMAL")
+        cur.execute(f"PRAGMA synchronous={synchronous}")  # FULL: acknowledged = durable
         cur.execute("PRAGMA foreign_keys=ON")
         cur.execute("PRAGMA busy_timeout=30000")
         cur.close()

@@ -76,6 +76,11 @@ class Settings(BaseSettings):
     """Largest request body accepted; larger ones get 413 before any handler runs."""
     hsts_seconds: int = Field(default=0, ge=0)
     """Strict-Transport-Security max-age on every response (0: off; set it behind TLS)."""
+    sqlite_synchronous: Literal["FULL", "NORMAL"] = "FULL"
+    """SQLite's `PRAGMA synchronous`. FULL (default): the WAL is fsynced at every commit,
+    so an acknowledged answer survives a power loss or OS crash, not only a killed
+    process. NORMAL: fsync at checkpoints only; an acknowledged answer survives a killed
+    process but may be lost to a power cut (docs/hardening.md, Durability)."""
     render_width: int = 320
     render_height: int = 240
     worker_poll_s: float = 0.02
