@@ -33,9 +33,12 @@ def alembic_config(settings: Settings) -> Config:
 
 
 def migrate(settings: Settings) -> None:
-    """`alembic upgrade head` against the configured database."""
+    """`alembic upgrade head` against the configured database, in one transaction under
+    `lock_schema`: of processes starting at once, one migrates, the others wait for its
+    commit and then find the schema at head (no "already exists" or unique violation)."""
     engine = make_engine(settings)
     with engine.connect() as conn:
+        lock_schema(conn)  # begins the transaction Alembic then runs in (and commits below)
         cfg = alembic_config(settings)
         cfg.attributes["connection"] = conn
         command.upgrade(cfg, "head")

@@ -1,10 +1,16 @@
-"""Alembic environment: the URL comes from the Config (set by server.bootstrap.migrate)."""
+"""Alembic environment: the URL comes from the Config (set by server.bootstrap.migrate).
+
+Online migrations run under `server.db.lock_schema` (an advisory lock on PostgreSQL), so
+two processes migrating one database at once take turns: the second finds the first's
+work committed and has nothing left to do.
+"""
 
 from __future__ import annotations
 
 from alembic import context
 from sqlalchemy import create_engine
 
+from server.db import lock_schema
 from server.models import Base
 
 config = context.config
@@ -24,7 +30,8 @@ def run_migrations_offline() -> None:
 
 def run_migrations_online() -> None:
     connection = config.attributes.get("connection")
-    if connection is not None:
+    if connection is not None:  # server.bootstrap.migrate: it locked and it commits
+        lock_schema(connection)  # (again: re-entrant within the transaction)
         context.configure(
             connection=connection, target_metadata=target_metadata, render_as_batch=True
         )
@@ -33,9 +40,11 @@ def run_migrations_online() -> None:
         return
     engine = create_engine(str(config.get_main_option("sqlalchemy.url")))
     with engine.connect() as conn:
+        lock_schema(conn)  # held until the commit below
         context.configure(connection=conn, target_metadata=target_metadata, render_as_batch=True)
         with context.begin_transaction():
             context.run_migrations()
+        conn.commit()
     engine.dispose()
 
 
