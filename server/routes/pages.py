@@ -32,3 +32,13 @@ def join_page(study_id: str) -> FileResponse:
 @router.get("/dashboard")
 def dashboard() -> FileResponse:
     return _page("dashboard.html")
+
+
+@router.get("/favicon.ico")
+def favicon() -> FileResponse:
+    """The icon browsers ask for on their own (the pages link favicon.svg); a 32 x 32 ICO."""
+    return FileResponse(
+        WEB_DIR / "favicon.ico",
+        media_type="image/x-icon",
+        headers={"Cache-Control": "public, max-age=86400"},
+    )

@@ -135,15 +135,41 @@ def server(tmp_path: Path) -> Iterator[ServerProcess]:
     srv.stop()
 
 
-@pytest.fixture
-def page(browser: Any) -> Iterator[Any]:
-    context = browser.new_context(viewport={"width": 1280, "height": 800}, accept_downloads=True)
+def open_page(browser: Any, width: int = 1280, height: int = 800) -> Any:
+    """A page in a fresh context that records uncaught exceptions (`js_errors`) and what
+    the console logged as an error (`console_errors`, with the URL of any failed load)."""
+    context = browser.new_context(
+        viewport={"width": width, "height": height}, accept_downloads=True
+    )
     pg = context.new_page()
     errors: list[str] = []
+    console: list[str] = []
     pg.on("pageerror", lambda exc: errors.append(str(exc)))
+
+    def on_console(msg: Any) -> None:
+        if msg.type == "error":
+            where = msg.location.get("url", "") if msg.location else ""
+            console.append(f"{msg.text} ({where})" if where else msg.text)
+
+    pg.on("console", on_console)
     pg.js_errors = errors
+    pg.console_errors = console
+    return pg
+
+
+@pytest.fixture
+def page(browser: Any) -> Iterator[Any]:
+    pg = open_page(browser)
     yield pg
-    context.close()
+    pg.context.close()
+
+
+@pytest.fixture
+def phone_page(browser: Any) -> Iterator[Any]:
+    """A page at 390 x 844, a phone held upright."""
+    pg = open_page(browser, 390, 844)
+    yield pg
+    pg.context.close()
 
 
 def screenshot(page: Any, name: str) -> Path:

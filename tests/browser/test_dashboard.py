@@ -41,6 +41,41 @@ def answer_feedback(server: ServerProcess, study_id: str, n: int) -> list[str]:
         return ids
 
 
+def assert_field_error(page: Any, field: str, text: str) -> None:
+    """The error is next to its field, which is marked invalid, described by it, focused;
+    nothing is left under the Create button."""
+    state = page.evaluate(
+        """(name) => {
+            const form = document.getElementById('study-form');
+            const input = form.elements.namedItem(name);
+            const ids = (input.getAttribute('aria-describedby') || '').split(/\\s+/);
+            const described = ids.map((id) => document.getElementById(id)?.textContent || '');
+            const error = form.querySelector(`[data-for="${name}"]`);
+            const a = input.getBoundingClientRect();
+            const e = error.getBoundingClientRect();
+            const submit = form.querySelector('button[type=submit]').getBoundingClientRect();
+            return {
+                invalid: input.getAttribute('aria-invalid'),
+                described: described.join(' '),
+                sameField: input.closest('.field') === error.closest('.field'),
+                gap: e.top - a.bottom,
+                overlapX: Math.min(a.right, e.right) - Math.max(a.left, e.left),
+                belowSubmit: e.top >= submit.bottom,
+                general: form.querySelector('[data-for="_"]').textContent,
+                focused: document.activeElement === input,
+            };
+        }""",
+        field,
+    )
+    assert state["invalid"] == "true", state
+    assert text in state["described"], state
+    assert state["sameField"], state
+    assert 0 <= state["gap"] < 16 and state["overlapX"] > 0, state  # right under the field
+    assert not state["belowSubmit"], state
+    assert state["general"] == "", state
+    assert state["focused"], state
+
+
 def test_researcher_dashboard_flow(server: ServerProcess, page: Any) -> None:
     page.goto(f"{server.url}/dashboard")
     page.fill("#token", "wrong-token")
@@ -56,12 +91,15 @@ def test_researcher_dashboard_flow(server: ServerProcess, page: Any) -> None:
     page.fill('#study-form [name="name"]', "Dashboard study")
     page.fill('#study-form [name="grid_rows"]', "1")
     page.click("#study-form button[type=submit]")
-    page.wait_for_selector('#study-form [data-for="_"]:not(:empty)')
-    assert "rows=1" in page.inner_text('#study-form [data-for="_"]')
+    page.wait_for_selector('#study-form [data-for="grid_rows"]:not(:empty)')
+    assert_field_error(page, "grid_rows", "rows=1")
     page.fill('#study-form [name="n_way"]', "1")
     page.fill('#study-form [name="grid_rows"]', "3")
     page.click("#study-form button[type=submit]")
     page.wait_for_selector('#study-form [data-for="n_way"]:not(:empty)')
+    assert_field_error(page, "n_way", "n_way=1")
+    # The grid field, corrected, is no longer marked.
+    assert page.get_attribute('#study-form [name="grid_rows"]', "aria-invalid") is None
     page.fill('#study-form [name="n_way"]', "2")
     page.fill('#study-form [name="grid_cols"]', "3")
     page.fill('#study-form [name="budget"]', "4")
@@ -98,6 +136,14 @@ def test_researcher_dashboard_flow(server: ServerProcess, page: Any) -> None:
     screenshot(page, "dashboard")
 
     row = page.locator("#studies tr", has_text="Dashboard study")
+    # The tables refresh every few seconds; a control with the focus keeps it.
+    row.locator("button[data-export=csv]").focus()
+    page.evaluate("() => { window.oldRow = document.activeElement.closest('tr'); }")
+    page.wait_for_function("() => !window.oldRow.isConnected", timeout=20_000)
+    focused = page.evaluate(
+        "() => [document.activeElement.dataset.export, document.activeElement.isConnected]"
+    )
+    assert focused == ["csv", True]
     with page.expect_download() as download_info:
         row.locator("button[data-export=csv]").click()
     with open(download_info.value.path()) as fh:

@@ -8,51 +8,16 @@ from typing import Any
 import pytest
 
 from tests.browser.conftest import ServerProcess, screenshot
+from tests.browser.helpers import (
+    QUERY_TIMEOUT_MS,
+    Gate,
+    assert_video_plays,
+    box,
+    join_with_keyboard,
+    wait_for_query,
+)
 
 pytestmark = pytest.mark.browser
-QUERY_TIMEOUT_MS = 90_000
-
-
-def join_with_keyboard(page: Any, server: ServerProcess, study_id: str) -> None:
-    page.goto(f"{server.url}/join/{study_id}")
-    page.keyboard.press("Tab")
-    assert page.evaluate("document.activeElement.id") == "consent"
-    page.keyboard.press("Space")
-    page.keyboard.press("Tab")
-    assert page.evaluate("document.activeElement.id") == "start"
-    page.keyboard.press("Enter")
-
-
-def wait_for_query(page: Any, previous: str | None) -> str:
-    """Wait until a new query is on screen with its answer buttons enabled."""
-    page.wait_for_function(
-        """(prev) => {
-            const s = document.getElementById('stage');
-            if (!s || s.hidden || !s.dataset.query || s.dataset.query === prev) return false;
-            const view = s.dataset.kind === 'feedback' ? 'feedback-view' : 'preference-view';
-            const b = document.querySelector('#' + view + ' .choices button');
-            return b && !b.disabled;
-        }""",
-        arg=previous,
-        timeout=QUERY_TIMEOUT_MS,
-    )
-    return str(page.evaluate("document.getElementById('stage').dataset.query"))
-
-
-def assert_video_plays(page: Any, selector: str) -> None:
-    """readyState ≥ 2 (current data), no media error, and currentTime moves."""
-    page.wait_for_function(
-        "(sel) => { const v = document.querySelector(sel); return v && v.readyState >= 2; }",
-        arg=selector,
-        timeout=30_000,
-    )
-    t0 = page.evaluate("(sel) => document.querySelector(sel).currentTime", selector)
-    page.wait_for_function(
-        "([sel, t0]) => document.querySelector(sel).currentTime !== t0",
-        arg=[selector, t0],
-        timeout=15_000,
-    )
-    assert page.evaluate("(sel) => document.querySelector(sel).error", selector) is None
 
 
 def answers_in_db(server: ServerProcess) -> list[tuple[Any, ...]]:
@@ -132,3 +97,98 @@ def test_answer_given_while_server_is_down_lands_once(server: ServerProcess, pag
     assert page.is_hidden("#offline")
     rows = answers_in_db(server)
     assert [(r[0], r[2]) for r in rows] == [(first, 1)]
+
+
+def active(page: Any) -> dict[str, Any]:
+    """What has the focus: its id, verdict or choice data, and whether it is the first
+    answer control of the query on screen."""
+    result: dict[str, Any] = page.evaluate(
+        """() => {
+            const el = document.activeElement;
+            const kind = document.getElementById('stage').dataset.kind;
+            const first = kind === 'feedback'
+                ? document.querySelector('#feedback-view .choices button')
+                : document.querySelector('#pref-choices button');
+            return {tag: el.tagName, id: el.id, feedback: el.dataset.feedback ?? null,
+                    choice: el.dataset.kind ?? null, first: el === first};
+        }"""
+    )
+    return result
+
+
+def test_focus_moves_to_each_new_querys_first_control(server: ServerProcess, page: Any) -> None:
+    feedback_study = server.create_study(
+        name="focus feedback", task="wipe", mode="feedback", grid_rows=3, grid_cols=3, budget=3
+    )
+    preference_study = server.create_study(
+        name="focus preferences", task="wipe", mode="preference", budget=2, clip_ticks=20
+    )
+    join_with_keyboard(page, server, feedback_study)
+    # Enter on the focused Good; Tab once to Neutral and Space; the Bad key.
+    answers: list[list[str]] = [["Enter"], ["Tab", "Space"], ["ArrowLeft"]]
+    query = None
+    for keys in answers:
+        query = wait_for_query(page, query)
+        now = active(page)
+        assert now["first"] and now["feedback"] == "1", now
+        for key in keys:
+            if key != "Tab":
+                page.keyboard.press(key)
+                continue
+            page.keyboard.press(key)
+            # The next Tab goes on from Good to Neutral, not from the top of the page.
+            assert active(page)["feedback"] == "0", active(page)
+    page.wait_for_selector("#done:not([hidden])", timeout=QUERY_TIMEOUT_MS)
+    assert page.evaluate("document.activeElement.id") == "done-title"
+    assert [r[2] for r in answers_in_db(server)] == [1, 0, -1]
+
+    join_with_keyboard(page, server, preference_study)
+    query = wait_for_query(page, None)
+    now = active(page)
+    assert now["first"] and now["choice"] == "choice", now
+    page.keyboard.press("Tab")
+    assert active(page)["choice"] == "choice" and not active(page)["first"]
+    page.keyboard.press("Enter")  # the right clip
+    query = wait_for_query(page, query)
+    now = active(page)
+    assert now["first"] and now["choice"] == "choice", now
+    page.keyboard.press("Enter")  # the left clip
+    page.wait_for_selector("#done:not([hidden])", timeout=QUERY_TIMEOUT_MS)
+    assert page.evaluate("document.activeElement.id") == "done-title"
+    rows = answers_in_db(server)
+    assert sorted(r[1] for r in rows) == ["choice", "choice", "feedback", "feedback", "feedback"]
+    assert page.js_errors == []
+
+
+def test_preparing_shows_at_once_and_inside_the_clip_stage(
+    server: ServerProcess, page: Any
+) -> None:
+    study = server.create_study(
+        name="preparing", task="wipe", mode="preference", budget=2, clip_ticks=20
+    )
+    gate = Gate(page)
+    gate.close()
+    join_with_keyboard(page, server, study)
+    # The page is waiting for its first query: the stage says so from the first moment.
+    gate.wait_held()
+    assert page.is_visible("#stage-wait")
+    assert "Preparing" in page.inner_text("#stage")
+    gate.open()
+    query = wait_for_query(page, None)
+    assert page.is_hidden("#stage-wait")
+
+    gate.close()
+    page.keyboard.press("t")
+    gate.wait_held()
+    assert page.is_visible("#preference-wait")
+    assert "Preparing" in page.inner_text("#preference-wait")
+    overlay = box(page, "#preference-wait")
+    clips = box(page, "#pref-clips")
+    # It covers the clips, not the whole window (the header, the answer buttons).
+    for side in ("top", "left", "bottom", "right"):
+        assert abs(overlay[side] - clips[side]) < 1.5, (overlay, clips)
+    assert overlay["height"] < overlay["vh"] and overlay["top"] > box(page, "header")["bottom"]
+    gate.open()
+    wait_for_query(page, query)
+    assert page.is_hidden("#preference-wait")
+    assert page.js_errors == []

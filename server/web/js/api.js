@@ -39,6 +39,14 @@ export async function request(method, path, { token, body, signal } = {}) {
   return { status: response.status, data, headers: response.headers };
 }
 
+/** The grid check ("grid 1x4: rows=1: must be in 2..12", "grid 12x4: grid x range ...
+ * is beyond the reach") names the rows or the columns; x runs along the rows, y along
+ * the columns. */
+function gridField(reason) {
+  if (!/^grid \d+x\d+:/.test(reason)) return null;
+  return /\bcols\b|y range/.test(reason) ? "grid_cols" : "grid_rows";
+}
+
 /** Human-readable reasons from a 422 body, keyed by field name ("_" for the form). */
 export function fieldErrors(detail) {
   const out = {};
@@ -46,7 +54,7 @@ export function fieldErrors(detail) {
   for (const item of detail) {
     if (typeof item === "string") {
       // A domain check: "n_way=1 must be ..." belongs to its field, others to the form.
-      const key = item.match(/^([a-z_]+)=/)?.[1] ?? "_";
+      const key = item.match(/^([a-z_]+)=/)?.[1] ?? gridField(item) ?? "_";
       out[key] = (out[key] ? out[key] + "; " : "") + item;
       continue;
     }

@@ -32,6 +32,16 @@ async function login(candidate) {
   }, 2000);
 }
 
+/** Replace a table body's rows, keeping the focus on the same control when it was in
+ * the old rows (the tables refresh every few seconds). Controls carry data-focus-key. */
+function replaceRows(tbody, rows) {
+  const key = tbody.contains(document.activeElement)
+    ? document.activeElement.dataset.focusKey
+    : null;
+  tbody.replaceChildren(...rows);
+  if (key) tbody.querySelector(`[data-focus-key="${key}"]`)?.focus();
+}
+
 function cell(text) {
   const td = document.createElement("td");
   td.textContent = text;
@@ -62,12 +72,14 @@ async function refreshStudies() {
     pick.className = "secondary";
     pick.textContent = study.name;
     pick.setAttribute("aria-label", `Show sessions of ${study.name}`);
+    pick.dataset.focusKey = `study-${study.id}`;
     pick.addEventListener("click", () => selectStudy(study));
     name.append(pick);
     const join = document.createElement("td");
     const a = document.createElement("a");
     a.href = `/join/${study.id}`;
     a.textContent = `/join/${study.id}`;
+    a.dataset.focusKey = `join-${study.id}`;
     join.append(a);
     const exp = document.createElement("td");
     for (const format of ["jsonl", "csv"]) {
@@ -75,13 +87,15 @@ async function refreshStudies() {
       b.className = "secondary";
       b.textContent = format === "jsonl" ? "JSON Lines" : "CSV";
       b.dataset.export = format;
+      b.dataset.focusKey = `export-${study.id}-${format}`;
+      b.setAttribute("aria-label", `Export ${study.name} as ${b.textContent}`);
       b.addEventListener("click", () => download(study, format).catch((e) => showError(e.message)));
       exp.append(b);
     }
     tr.append(name, cell(study.task), cell(study.mode), cell(String(study.n_sessions)), join, exp);
     return tr;
   });
-  $("studies").replaceChildren(...rows);
+  replaceRows($("studies"), rows);
   if (!selectedStudy && data.data.length) await selectStudy(data.data[0]);
 }
 
@@ -116,6 +130,7 @@ async function refreshSessions() {
     pick.className = "secondary";
     pick.textContent = s.id.slice(0, 8);
     pick.setAttribute("aria-label", `Show plots for session ${s.id}`);
+    pick.dataset.focusKey = `session-${s.id}`;
     pick.addEventListener("click", () => {
       selectedSession = s.id;
       refreshSessions();
@@ -135,7 +150,7 @@ async function refreshSessions() {
     );
     return tr;
   });
-  $("sessions").replaceChildren(...rows);
+  replaceRows($("sessions"), rows);
   if (!selectedSession && data.data.length) selectedSession = data.data[0].id;
   $("plots").hidden = !selectedSession;
   if (selectedSession) {
@@ -157,6 +172,30 @@ function formBody(form) {
     p: num("p"),
     budget: num("budget"),
   };
+}
+
+function clearFieldErrors(form) {
+  for (const e of form.querySelectorAll(".field-error")) e.textContent = "";
+  for (const e of form.querySelectorAll("[aria-invalid]")) e.removeAttribute("aria-invalid");
+}
+
+/** Each message next to its field (the field marked invalid and described by it); what
+ * belongs to no field goes under the Create button. The first invalid field takes focus. */
+function showFieldErrors(form, errors) {
+  let first = null;
+  for (const [field, message] of Object.entries(errors)) {
+    const control = form.elements.namedItem(field);
+    const slot = control && form.querySelector(`[data-for="${field}"]`);
+    if (!slot) {
+      const general = form.querySelector('[data-for="_"]');
+      general.textContent = (general.textContent ? general.textContent + "; " : "") + message;
+      continue;
+    }
+    slot.textContent = message;
+    control.setAttribute("aria-invalid", "true");
+    first ??= control;
+  }
+  first?.focus();
 }
 
 function main() {
@@ -181,10 +220,10 @@ function main() {
   $("study-form").addEventListener("submit", async (event) => {
     event.preventDefault();
     const form = event.currentTarget;
-    for (const e of form.querySelectorAll(".field-error")) e.textContent = "";
+    clearFieldErrors(form);
     const body = formBody(form);
     if (!body.name) {
-      form.querySelector('[data-for="name"]').textContent = "Give the study a name.";
+      showFieldErrors(form, { name: "Give the study a name." });
       return;
     }
     try {
@@ -196,11 +235,7 @@ function main() {
         err instanceof ApiError && err.status === 422
           ? fieldErrors(err.detail)
           : { _: err.message };
-      for (const [field, message] of Object.entries(errors)) {
-        const slot =
-          form.querySelector(`[data-for="${field}"]`) || form.querySelector('[data-for="_"]');
-        slot.textContent = message;
-      }
+      showFieldErrors(form, errors);
     }
   });
   if (token) {

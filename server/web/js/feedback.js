@@ -36,6 +36,8 @@ export class FeedbackView {
       `Planned move: ${view.move}. ${done} of ${view.rows * view.cols} squares wiped ` +
       `(episode ${view.episode + 1}).`;
     this.waiting(false);
+    // Keyboard users go on from the first verdict, not from the top of the page.
+    this.buttons[0].focus();
     return new Promise((resolve) => {
       const answer = (value) => {
         unbindKeys();

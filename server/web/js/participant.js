@@ -21,6 +21,7 @@ function showError(message) {
 
 function setProgress(progress) {
   const { answered, budget } = progress;
+  $("progress-box").hidden = false;
   $("progress-label").textContent = `${answered} / ${budget}`;
   const bar = $("progress");
   bar.setAttribute("aria-valuemax", String(budget));
@@ -64,11 +65,15 @@ function finish(progress) {
   $("done").hidden = false;
   $("completion-code").textContent = progress.completion_code || "—";
   setProgress(progress);
+  // The answer buttons are gone: the thank-you takes the focus (and is read out).
+  $("done-title").focus();
 }
 
 async function run(session) {
   $("intro").hidden = true;
   $("stage").hidden = false;
+  // Until the first query is on screen the stage says so (rendering can take seconds).
+  $("stage-wait").hidden = false;
   const outbox = new Outbox(session.session_id, session.token, {
     onOffline: () => offline(true),
     onOnline: () => offline(false),
@@ -87,6 +92,7 @@ async function run(session) {
     const next = await nextQuery(session.token, views);
     setProgress(next.progress);
     if (next.status === "complete") return finish(next.progress);
+    $("stage-wait").hidden = true;
     const query = next.query;
     // Which query is on screen: lets tests and assistive tools follow the flow.
     $("stage").dataset.query = query.id;

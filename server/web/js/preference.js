@@ -40,7 +40,9 @@ export class PreferenceView {
 
   _buildClips(query) {
     const n = query.clips.length;
+    // --n: columns side by side (at most 3); --count: rows when stacked on a phone.
     this.clipsBox.style.setProperty("--n", String(Math.min(n, 3)));
+    this.clipsBox.style.setProperty("--count", String(n));
     this.videos = query.clips.map((clip, i) => {
       const frame = document.createElement("div");
       frame.className = "clip-frame";
@@ -100,6 +102,8 @@ export class PreferenceView {
     }
     this.choices.replaceChildren(...buttons);
     this.waiting(false);
+    // Keyboard users go on from the first choice, not from the top of the page.
+    buttons[0].focus();
     return new Promise((resolve) => {
       const answer = (b) => {
         unbindKeys();
