@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -54,7 +56,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     sim = sub.add_parser("simulate", help="simulated participants through the HTTP API")
     sim.add_argument("--url", required=True, help="server base URL, e.g. http://127.0.0.1:8000")
     sim.add_argument("--study", required=True, help="study id")
-    sim.add_argument("--teacher", default="perfect", help="perfect | mistake:EPS | bpref:...")
+    sim.add_argument(
+        "--teacher", default="perfect", help="perfect | wrong:W | visible | visible:EPS | bpref:..."
+    )
     sim.add_argument("--sessions", type=int, default=1)
     sim.add_argument("--concurrency", type=int, default=1)
     sim.add_argument("--seed", type=int, default=0)
@@ -102,7 +106,25 @@ def _pretrain_if_needed(settings: object, quick: bool = False) -> None:
             print(f"pretraining {task} failed (exit {rc}): falling back to the expert", flush=True)
 
 
+def _skip_final_collection() -> None:
+    """Before a process that is done exits: move every object out of the garbage
+    collector's reach (`gc.freeze`), so the interpreter's last full collection has
+    nothing to walk. With the simulator, torch and the app loaded that collection took
+    3-4 s, during which a stopped server or worker still ran; the memory goes back with
+    the process anyway."""
+    gc.freeze()
+
+
+def _terminate(_signum: int, _frame: object) -> None:
+    """SIGTERM handler of `coachlab serve`: take the Ctrl-C path (KeyboardInterrupt), so
+    the cleanup that stops the workers runs. (uvicorn re-raises the signals it caught
+    once it has shut down; with SIGTERM's default action that killed the process before
+    its cleanup, and the render workers outlived it by seconds.)"""
+    raise KeyboardInterrupt
+
+
 def _serve(args: argparse.Namespace) -> int:
+    signal.signal(signal.SIGTERM, _terminate)
     os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     import uvicorn
@@ -111,7 +133,7 @@ def _serve(args: argparse.Namespace) -> int:
     from server.bootstrap import bootstrap, migrate
     from server.db import make_engine, make_session_factory
     from server.settings import DEFAULT_RESEARCHER_TOKEN, Settings
-    from server.workers.runner import start_threads
+    from server.workers.runner import Worker, start_threads
 
     settings = Settings()
     host = args.host or settings.host
@@ -123,33 +145,39 @@ def _serve(args: argparse.Namespace) -> int:
     demos = bootstrap(settings, factory)
     app = create_app(settings, factory)
     procs: list[subprocess.Popen[bytes]] = []
-    if args.no_workers:
-        workers = []
-    elif args.render_workers > 0:
-        workers = start_threads(settings, (JobKind.COACH, JobKind.SYSID))
-        cmd = [*CLI, "worker", JobKind.RENDER, "--exit-with-parent"]
-        cmd += ["--parent-pid", str(os.getpid())]
-        procs = [subprocess.Popen(cmd) for _ in range(args.render_workers)]
-    else:
-        workers = start_threads(settings)
-    url = f"http://{host}:{port}"
-    print(f"CoachLab at {url}  (API docs {url}/docs)", flush=True)
-    for s in demos:
-        print(f"  demo study {s.id}: {s.name}", flush=True)
-    if settings.environment == "development":
-        note = (
-            " (the development default)"
-            if settings.researcher_token == DEFAULT_RESEARCHER_TOKEN
-            else ""
-        )
-        print(f"  researcher token: {settings.researcher_token}{note}", flush=True)
-    if workers:
-        print(f"  workers in-process: {', '.join(w.kind for w in workers)}", flush=True)
-    if procs:
-        print(f"  render worker processes: {', '.join(str(p.pid) for p in procs)}", flush=True)
-    try:
+    workers: list[Worker] = []
+    try:  # from the first worker on: whatever ends this, the `finally` stops them all
+        if args.no_workers:
+            pass
+        elif args.render_workers > 0:
+            workers = start_threads(settings, (JobKind.COACH, JobKind.SYSID))
+            cmd = [*CLI, "worker", JobKind.RENDER, "--exit-with-parent"]
+            cmd += ["--parent-pid", str(os.getpid())]
+            for _ in range(args.render_workers):
+                procs.append(subprocess.Popen(cmd))
+        else:
+            workers = start_threads(settings)
+        url = f"http://{host}:{port}"
+        print(f"CoachLab at {url}  (API docs {url}/docs)", flush=True)
+        for s in demos:
+            print(f"  demo study {s.id}: {s.name}", flush=True)
+        if settings.environment == "development":
+            note = (
+                " (the development default)"
+                if settings.researcher_token == DEFAULT_RESEARCHER_TOKEN
+                else ""
+            )
+            print(f"  researcher token: {settings.researcher_token}{note}", flush=True)
+        if workers:
+            print(f"  workers in-process: {', '.join(w.kind for w in workers)}", flush=True)
+        if procs:
+            pids = ", ".join(str(p.pid) for p in procs)
+            print(f"  render worker processes: {pids}", flush=True)
         uvicorn.run(app, host=host, port=port, log_level="warning")
+    except KeyboardInterrupt:
+        pass  # Ctrl-C, or SIGTERM (`_terminate`): a requested shutdown, cleaned up below
     finally:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second TERM must not cut it short
         for w in workers:
             w.stop.set()
         for p in procs:
@@ -159,6 +187,8 @@ def _serve(args: argparse.Namespace) -> int:
                 p.wait(10)
             except subprocess.TimeoutExpired:
                 p.kill()
+                p.wait()
+    _skip_final_collection()
     return 0
 
 
@@ -188,6 +218,7 @@ def _worker(args: argparse.Namespace) -> int:
     print(f"coachlab worker {args.kind} ({w.worker_id}) polling", flush=True)
     with contextlib.suppress(KeyboardInterrupt):
         w.run()
+    _skip_final_collection()
     return 0
 
 

@@ -18,6 +18,7 @@ from typing import Any
 import httpx
 import numpy as np
 
+from core.humans.base import QueryTruth
 from core.humans.outcomes import ClipOutcome, StepOutcome
 from core.humans.registry import make_feedback_teacher, make_preference_teacher
 
@@ -142,7 +143,12 @@ def run_session(
             else:
                 pref_teacher = pref_teacher or make_preference_teacher(teacher)
                 outcomes = [ClipOutcome.from_dict(c["outcome"]) for c in t["clips"]]
-                ans = pref_teacher.prefer(outcomes, rng)
+                truth_q = (
+                    None
+                    if pref_teacher.needs_clips
+                    else QueryTruth(tuple(c["candidate"] for c in t["clips"]), t["true_phi"])
+                )
+                ans = pref_teacher.prefer(outcomes, rng, truth_q)
                 if ans.is_choice:
                     assert ans.choice is not None
                     body["preference"] = {

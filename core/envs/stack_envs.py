@@ -60,6 +60,14 @@ first contact at this speed stays below 45 N; at 0.15 m/s the impact alone reach
 55-59 N (Fig 6 trajectories, desired height 0.60 m)."""
 
 
+WIPE_APPROACH_HEIGHT = 0.87
+"""Every wipe episode starts with the tool tip at rest at this height (m), 1 cm above the
+highest desk of Φ (0.86 m), whatever the true desk height: the start state carries no
+φ, and SI learns the desk height only from the descent and the contact."""
+WIPE_X0_Z_RANGE = (0.62, 1.11)
+"""Bounds of x_0's z in wipe (m), fixed so that the clamp does not depend on φ either."""
+
+
 def wipe_stack_config() -> StackConfig:
     """Compliant on z only: the sponge presses with about K_d · depth, force-limited."""
     return StackConfig(
@@ -246,8 +254,8 @@ class WipeEnv(_StackEnv):
             while np.linalg.norm(self.goal - start) < MIN_START_GOAL_DISTANCE:
                 self.goal = self._random_xy()
         self.scene.set_goal_marker(self.goal)
-        # Start just above the desk so the first ticks lower the sponge into contact.
-        self.stack.settle_to(np.array([start[0], start[1], height + 0.005]))
+        # Start from a fixed approach height above every desk of Φ (no φ in the start).
+        self.stack.settle_to(np.array([start[0], start[1], WIPE_APPROACH_HEIGHT]))
         self._steps = 0
         return self._obs(), self._info(np.zeros(1))
 
@@ -276,8 +284,7 @@ class WipeEnv(_StackEnv):
     def step(
         self, action: NDArray[np.float32]
     ) -> tuple[FloatArray, float, bool, bool, dict[str, Any]]:
-        h = self.scene.desk_height
-        contact_fz = self._advance(action, h - 0.12, h + 0.25)
+        contact_fz = self._advance(action, *WIPE_X0_Z_RANGE)
         info = self._info(contact_fz)
         reward = -info["goal_distance"] + 0.1 * info["in_band_fraction"]
         terminated = bool(info["is_success"])
@@ -302,8 +309,12 @@ class PushEnv(_StackEnv):
     OBS: ClassVar[dict[str, slice]] = {
         **_StackEnv.ARM_OBS,
         "cube_pos": slice(25, 28),
+        "cube_xy": slice(25, 27),
         "target": slice(28, 30),
     }
+    """`cube_xy` is the cube's position on the desk: system ID keeps it, not the
+    cube's height, which sinks into MuJoCo's soft contact by an amount that grows with
+    the mass (a simulation artefact that would hand SI the mass at rest)."""
 
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("max_steps", 200)

@@ -76,12 +76,38 @@ def check_rate(name: str, value: float) -> None:
         raise ValueError(f"{name} must be in [0, 1], got {value}")
 
 
+@dataclass(frozen=True)
+class QueryTruth:
+    """What the simulation knows about a query and a person does not: the φ each clip's
+    controller believed (in the order shown) and the world's true φ. Only the paper's
+    faked human (`ClosestCandidateTeacher`) reads it."""
+
+    candidates: tuple[float, ...]
+    true_phi: float
+
+    def __post_init__(self) -> None:
+        values = (*self.candidates, self.true_phi)
+        if len(self.candidates) < 2 or not all(math.isfinite(v) for v in values):
+            raise ValueError(
+                f"a query truth needs >= 2 finite candidates and a finite true φ, got {self}"
+            )
+
+
 @runtime_checkable
 class PreferenceTeacher(Protocol):
-    """Answers which of 2..N clips looks right (Alg 2, line 4)."""
+    """Answers which of 2..N clips looks right (Alg 2, line 4).
+
+    `needs_clips` is False for a teacher that answers from the query's truth alone, so
+    a simulation need not run the clips for it."""
+
+    @property
+    def needs_clips(self) -> bool: ...
 
     def prefer(
-        self, outcomes: Sequence[ClipOutcome], rng: np.random.Generator
+        self,
+        outcomes: Sequence[ClipOutcome],
+        rng: np.random.Generator,
+        truth: QueryTruth | None = None,
     ) -> PreferenceAnswer: ...
 
 

@@ -1,7 +1,12 @@
-"""Simulated preference teachers: a scripted one with a mistake rate, and B-Pref's model.
+"""Simulated preference teachers.
 
-The mistake rate ε reproduces Fig 5's "wrong preference" levels: ε = 0 is a
-perfect teacher, ε = 1 with two clips always picks the worse one.
+- `ClosestCandidateTeacher`: the paper's faked human (Fig 4b, Fig 5). It prefers the
+  clip whose candidate is closest to the true φ and, with probability w (the "wrong
+  level"), answers the opposite (with N > 2 clips: the farthest candidate).
+- `ScriptedPreferenceTeacher`: the visible-outcome teacher. It judges what a person
+  sees in the clips (`ClipOutcome.score`: in-band contact and press force, or the
+  cube's final distance to the target), with a mistake rate ε.
+- `BPrefTeacher`: B-Pref's model (Lee et al. 2021) over the visible outcomes.
 """
 
 from __future__ import annotations
@@ -9,10 +14,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from core.humans.base import PreferenceAnswer, check_rate
+from core.humans.base import PreferenceAnswer, QueryTruth, check_rate
 from core.humans.outcomes import ClipOutcome
 
 
@@ -33,6 +39,35 @@ def _maybe_mistake(choice: int, n: int, eps: float, rng: np.random.Generator) ->
 
 
 @dataclass(frozen=True)
+class ClosestCandidateTeacher:
+    """The paper's faked human: the candidate closest to the true φ wins; with
+    probability `wrong_rate` the answer is the opposite (the farthest candidate, which
+    with two clips is the other one). Equally close candidates give a "tie"."""
+
+    wrong_rate: float = 0.0
+    needs_clips: ClassVar[bool] = False
+
+    def __post_init__(self) -> None:
+        check_rate("wrong_rate", self.wrong_rate)
+
+    def prefer(
+        self,
+        outcomes: Sequence[ClipOutcome],
+        rng: np.random.Generator,
+        truth: QueryTruth | None = None,
+    ) -> PreferenceAnswer:
+        if truth is None:
+            raise ValueError("the closest-candidate teacher needs the query's truth")
+        gaps = np.abs(np.asarray(truth.candidates) - truth.true_phi)
+        best = np.flatnonzero(gaps == gaps.min())
+        if best.size > 1:
+            return PreferenceAnswer.tie()
+        if rng.random() < self.wrong_rate:
+            return PreferenceAnswer.choose(int(np.argmax(gaps)))
+        return PreferenceAnswer.choose(int(best[0]))
+
+
+@dataclass(frozen=True)
 class ScriptedPreferenceTeacher:
     """Picks the best-scoring clip, except with probability `mistake_rate` a worse one.
 
@@ -40,11 +75,17 @@ class ScriptedPreferenceTeacher:
     """
 
     mistake_rate: float = 0.0
+    needs_clips: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         check_rate("mistake_rate", self.mistake_rate)
 
-    def prefer(self, outcomes: Sequence[ClipOutcome], rng: np.random.Generator) -> PreferenceAnswer:
+    def prefer(
+        self,
+        outcomes: Sequence[ClipOutcome],
+        rng: np.random.Generator,
+        truth: QueryTruth | None = None,
+    ) -> PreferenceAnswer:
         _check_outcomes(outcomes)
         scores = np.array([o.score for o in outcomes])
         best = np.flatnonzero(scores == scores.max())
@@ -72,6 +113,7 @@ class BPrefTeacher:
     skip_threshold: float = -math.inf
     equal_threshold: float = 0.0
     mistake_rate: float = 0.0
+    needs_clips: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         if math.isnan(self.beta) or self.beta <= 0.0:
@@ -94,7 +136,12 @@ class BPrefTeacher:
         weights = self.gamma ** np.arange(r.size - 1, -1, -1, dtype=np.float64)
         return float(weights @ r)
 
-    def prefer(self, outcomes: Sequence[ClipOutcome], rng: np.random.Generator) -> PreferenceAnswer:
+    def prefer(
+        self,
+        outcomes: Sequence[ClipOutcome],
+        rng: np.random.Generator,
+        truth: QueryTruth | None = None,
+    ) -> PreferenceAnswer:
         _check_outcomes(outcomes)
         if len({o.frame_scores is None for o in outcomes}) != 1:
             raise ValueError("either all clips of a query carry frame_scores or none do")

@@ -1,8 +1,12 @@
 """Teachers from short spec strings, shared by experiments and the CLI.
 
 Preference teachers:
-    "perfect"                        ScriptedPreferenceTeacher(mistake_rate=0)
-    "mistake:0.25"                   ScriptedPreferenceTeacher(mistake_rate=0.25)
+    "perfect"                        ClosestCandidateTeacher(wrong_rate=0): the paper's
+                                     faked human, the candidate closest to the true φ
+    "wrong:0.25"                     ClosestCandidateTeacher(wrong_rate=0.25)
+    "visible"                        ScriptedPreferenceTeacher(mistake_rate=0): judges
+                                     what a person sees in the clips
+    "visible:0.1", "mistake:0.1"     ScriptedPreferenceTeacher(mistake_rate=0.1)
     "bpref:beta=1,gamma=0.99,skip=0.0,equal=0.05,eps=0.1"
                                      BPrefTeacher; every key optional, beta may be "inf"
 Feedback teachers:
@@ -18,7 +22,11 @@ from collections.abc import Callable
 from typing import TypeVar
 
 from core.humans.feedback import ScriptedFeedbackTeacher
-from core.humans.preference import BPrefTeacher, ScriptedPreferenceTeacher
+from core.humans.preference import (
+    BPrefTeacher,
+    ClosestCandidateTeacher,
+    ScriptedPreferenceTeacher,
+)
 
 T = TypeVar("T")
 
@@ -72,18 +80,26 @@ def _build(spec: str, make: Callable[[], T]) -> T:
         raise ValueError(f"teacher spec {spec!r}: {err}") from None
 
 
-def make_preference_teacher(spec: str) -> ScriptedPreferenceTeacher | BPrefTeacher:
+PreferenceTeacherSpec = ClosestCandidateTeacher | ScriptedPreferenceTeacher | BPrefTeacher
+
+
+def make_preference_teacher(spec: str) -> PreferenceTeacherSpec:
     """Build a preference teacher from a spec string (see the module docstring)."""
     name, _, body = spec.strip().partition(":")
     if name == "perfect" and not body:
+        return ClosestCandidateTeacher()
+    if name == "wrong":
+        return _build(spec, lambda: ClosestCandidateTeacher(_number(spec, "wrong", body)))
+    if name == "visible" and not body:
         return ScriptedPreferenceTeacher()
-    if name == "mistake":
+    if name in ("mistake", "visible"):
         return _build(spec, lambda: ScriptedPreferenceTeacher(_number(spec, "mistake", body)))
     if name == "bpref":
         kw = _keywords(spec, body, _BPREF_KEYS)
         return _build(spec, lambda: BPrefTeacher(**{k: _number(spec, k, v) for k, v in kw.items()}))
     raise ValueError(
-        f"unknown preference teacher spec {spec!r}; expected 'perfect', 'mistake:EPS' "
+        f"unknown preference teacher spec {spec!r}; expected 'perfect', 'wrong:W', "
+        "'visible', 'visible:EPS' (or 'mistake:EPS') "
         "or 'bpref:beta=..,gamma=..,skip=..,equal=..,eps=..'"
     )
 

@@ -25,7 +25,7 @@ import torch
 
 from core.clips.preference import run_preference_clip
 from core.envs import TaskEnv
-from core.humans.base import PreferenceAnswer, PreferenceTeacher
+from core.humans.base import PreferenceAnswer, PreferenceTeacher, QueryTruth
 from core.humans.outcomes import ClipOutcome
 from core.policy.controller import LowLevelController
 from core.sysid.models import SIModel
@@ -54,6 +54,15 @@ class FinetuneConfig:
     SI already finds improbable gives one answer an outsized step; on push sessions
     such a step saturated the tanh trunk and froze the belief on a wrong mass for the
     rest of the session. Clipping keeps each answer's step bounded (docs/learning.md)."""
+    over_shown: bool = True
+    """Apply Eq 2/3 to SI's belief conditioned on the shown candidates (True) or to its
+    distribution over all of Φ (False, the literal reading). Over all of Φ the weights
+    w_i = sg(D(φ_i)) + p·y_i leave a rejected candidate with D > p a *positive* weight,
+    and the softmax then takes the mass both shown candidates gain from the unshown
+    ones: with a bimodal belief (0.5 and 0.9 kg, truth 0.5) the answers "0.6 over 0.9"
+    kept 0.9 at ~0.41 while the unshown truth drained to 0.01 and the estimate moved
+    away. Conditioned on the pair, the same loss moves log D(φ_pref) up and
+    log D(φ_rej) down by p each (per unit step), and nothing else."""
     sampling: Sampling = "uniform"
     """'uniform': φ_i drawn uniformly from Φ (Alg 2); 'belief': from the current SI belief."""
     clip_ticks: int | None = None
@@ -93,6 +102,7 @@ def apply_preference(
     lr: float = 0.05,
     optimizer: torch.optim.Optimizer | None = None,
     max_grad_norm: float | None = None,
+    over_shown: bool = True,
 ) -> float | None:
     """One Alg 2 update of `model` from one answered query; the server's entry point.
 
@@ -124,7 +134,15 @@ def apply_preference(
         )
     opt = optimizer if optimizer is not None else finetune_optimizer(model, lr)
     return finetune_step(
-        model, opt, slices, [int(i) for i in shown], answer.choice, loss, p, max_grad_norm
+        model,
+        opt,
+        slices,
+        [int(i) for i in shown],
+        answer.choice,
+        loss,
+        p,
+        max_grad_norm,
+        over_shown,
     )
 
 
@@ -222,10 +240,15 @@ class PreferenceSession:
         ]
 
     def step(self, teacher: PreferenceTeacher, rng: np.random.Generator) -> StepRecord:
-        """One full Alg 2 iteration with a simulated teacher."""
+        """One full Alg 2 iteration with a simulated teacher.
+
+        The clips run only for a teacher that watches them (`teacher.needs_clips`); the
+        paper's faked human answers from the candidates and the true φ alone."""
         shown = self.propose(rng)
-        outcomes = self.run_clips(shown, int(rng.integers(2**31 - 1)))
-        answer = teacher.prefer(outcomes, rng)
+        clip_seed = int(rng.integers(2**31 - 1))
+        outcomes = self.run_clips(shown, clip_seed) if teacher.needs_clips else []
+        truth = QueryTruth(tuple(float(self.candidates.values[i]) for i in shown), self.true_phi)
+        answer = teacher.prefer(outcomes, rng, truth)
         loss = apply_preference(
             self.model,
             self.slices,
@@ -235,6 +258,7 @@ class PreferenceSession:
             p=self.cfg.p,
             optimizer=self._optimizer,
             max_grad_norm=self.cfg.max_grad_norm,
+            over_shown=self.cfg.over_shown,
         )
         record = StepRecord(shown, outcomes, answer, loss, self.estimate())
         self.history.append(record)

@@ -130,6 +130,16 @@ class SIModel(_SliceModel):
             dist = self.session_distribution(x)[0]
         return candidates.mean(dist.double().numpy())
 
+    def mode(self, x: ArrayLike | torch.Tensor, candidates: CandidateSet) -> float:
+        """The most probable candidate of the slice-averaged distribution."""
+        if len(candidates) != self.num_candidates:
+            raise ValueError(
+                f"model predicts over {self.num_candidates} candidates, got {candidates!r}"
+            )
+        with torch.no_grad():
+            dist = self.session_distribution(x)[0]
+        return float(candidates.values[int(torch.argmax(dist))])
+
     def config(self) -> dict[str, Any]:
         return {**super().config(), "num_candidates": self.num_candidates}
 

@@ -14,7 +14,6 @@ The action a_t is the normalised x_0 velocity the controller commanded.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from core.envs import TaskEnv
 from core.policy.controller import LowLevelController
@@ -78,7 +77,12 @@ def rollout_slices(
     options: dict[str, object] | None = None,
     h: int = HISTORY,
 ) -> FloatArray:
-    """Slices of one episode in an env with φ = `phi`, the controller believing `belief`."""
+    """Slices of one episode in an env with φ = `phi`, the controller believing `belief`.
+
+    The episode runs its full length (`ticks`, default the env's `max_steps`) past
+    success: a wipe goal next to the start is reached before the sponge touches a low
+    desk, and stopping there would leave SI nothing that depends on φ.
+    """
     task = env.task
     obs, _ = env.reset(seed=seed, options=task_spec(task).reset_options(phi, **(options or {})))
     states, actions = [], []
@@ -86,10 +90,26 @@ def rollout_slices(
         a = controller.action(env, obs, belief)
         states.append(slice_state(task, obs))
         actions.append(np.asarray(a, dtype=np.float64))
-        obs, _, terminated, truncated, _ = env.step(a)
-        if terminated or truncated:
+        obs, _, _, truncated, _ = env.step(a)
+        if truncated:
             break
     return make_slices(np.array(states), np.array(actions), h)
+
+
+def candidate_targets(candidates: CandidateSet, phi: FloatArray) -> FloatArray:
+    """SI's training target for continuous φ: the two candidates around each φ, weighted
+    by linear interpolation (N, K), so the target's mean over Φ is φ itself. A φ on a
+    candidate gets the one-hot of Alg 1; φ outside Φ's range gets the end candidate."""
+    v = candidates.values
+    p = np.clip(np.asarray(phi, dtype=np.float64), v[0], v[-1])
+    hi = np.clip(np.searchsorted(v, p, side="right"), 1, len(v) - 1)
+    lo = hi - 1
+    w_hi = (p - v[lo]) / (v[hi] - v[lo])
+    out = np.zeros((p.size, len(v)))
+    rows = np.arange(p.size)
+    out[rows, lo] = 1.0 - w_hi
+    out[rows, hi] += w_hi
+    return out
 
 
 def collect_si_dataset(
@@ -100,20 +120,22 @@ def collect_si_dataset(
     rng: np.random.Generator,
     belief_mismatch: float = 0.5,
     stride: int = 2,
-) -> tuple[FloatArray, NDArray[np.int64]]:
-    """D = {(τ_i, φ_i)}: slices from `episodes` rollouts with φ drawn uniformly from Φ.
+) -> tuple[FloatArray, FloatArray]:
+    """D = {(τ_i, φ_i)}: slices from `episodes` rollouts with φ drawn uniformly from the
+    continuous range Φ covers (Yu et al. 2017 randomise φ continuously; Φ stays the
+    finite set SI predicts over, `candidate_targets` maps φ onto it).
 
     The controller believes the true φ, or (with probability `belief_mismatch`) a
     random candidate, as it will while a session's belief is still wrong. Every
-    `stride`-th slice is kept. Returns (slices (N, D), candidate indices (N,)).
+    `stride`-th slice is kept. Returns (slices (N, D), true φ (N,)).
     """
     if episodes < 1 or stride < 1:
         raise ValueError(f"need episodes >= 1 and stride >= 1, got {episodes}, {stride}")
     env = make_env(task)
+    lo, hi = float(candidates.values[0]), float(candidates.values[-1])
     xs, ys = [], []
     for _ in range(episodes):
-        k = int(rng.integers(len(candidates)))
-        phi = float(candidates.values[k])
+        phi = float(rng.uniform(lo, hi))
         belief = (
             float(candidates.values[rng.integers(len(candidates))])
             if rng.random() < belief_mismatch
@@ -121,6 +143,6 @@ def collect_si_dataset(
         )
         x = rollout_slices(env, controller, phi, belief, int(rng.integers(2**31 - 1)))[::stride]
         xs.append(x)
-        ys.append(np.full(x.shape[0], k, dtype=np.int64))
+        ys.append(np.full(x.shape[0], phi))
     env.close()
     return np.concatenate(xs), np.concatenate(ys)

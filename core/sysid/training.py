@@ -96,10 +96,28 @@ def pretrain_si(
     """Alg 1: MSE between the predicted distribution and the one-hot true candidate.
 
     MSE (not CE) as the paper specifies; it keeps the pretrained distribution soft,
-    which leaves room for preferences to move it. Returns per-epoch mean losses.
+    which leaves room for preferences to move it. `phi_index` is either (N,) candidate
+    indices or (N, K) target distributions (continuous φ between two candidates:
+    `core.sysid.slices.candidate_targets`). Returns per-epoch mean losses.
     """
     xt = as_tensor(x)
     it = as_tensor(phi_index, dtype=None)
+    if it.dim() == 2 and it.dtype.is_floating_point:
+        if tuple(it.shape) != (xt.shape[0], model.num_candidates) or bool(
+            ((it.sum(dim=1) - 1.0).abs() > 1e-4).any() | (it < 0).any()
+        ):
+            raise ValueError(
+                f"target distributions must be ({xt.shape[0]}, {model.num_candidates}) rows "
+                f"of probabilities, got shape {tuple(it.shape)}"
+            )
+        if cfg.fit_normaliser:
+            model.fit_normaliser(xt)
+        dist_target = it.float()
+
+        def dist_loss(idx: torch.Tensor) -> torch.Tensor:
+            return torch.nn.functional.mse_loss(model(xt[idx]), dist_target[idx])
+
+        return _fit(model, xt.shape[0], dist_loss, cfg, rng)
     _check_rows(xt, it, "phi_index")
     if it.dtype.is_floating_point or bool(((it < 0) | (it >= model.num_candidates)).any()):
         raise ValueError(
@@ -146,6 +164,7 @@ def finetune_step(
     loss: FinetuneLoss = "soft",
     p: float = 0.25,
     max_grad_norm: float | None = None,
+    over_shown: bool = True,
 ) -> float:
     """Alg 2, line 5: one gradient step on one answered preference.
 
@@ -155,6 +174,9 @@ def finetune_step(
     Ties and "can't tell" carry no preference: callers skip the update.
     `max_grad_norm` (optional) rescales the gradient to at most that L2 norm before
     the step, so that one answer moves SI by a bounded amount (see FinetuneConfig).
+    `over_shown` (soft loss): Eq 2/3 is applied to the belief conditioned on the shown
+    candidates, D(φ_i) / Σ_shown D, so an answer moves mass between the candidates it
+    compared and leaves the others' alone (see FinetuneConfig.over_shown).
     """
     if loss not in ("soft", "ce"):
         raise ValueError(f"loss must be 'soft' or 'ce', got {loss!r}")
@@ -168,6 +190,14 @@ def finetune_step(
     dist = model.session_distribution(x)
     if loss == "ce":
         value = cross_entropy_preference_loss(dist, shown_t[:, chosen])
+    elif over_shown:
+        pair = dist.gather(1, shown_t)
+        pair = pair / pair.sum(dim=1, keepdim=True)
+        local = torch.arange(shown_t.shape[1]).unsqueeze(0)
+        if shown_t.shape[1] == 2:
+            value = soft_preference_loss(pair, local[:, chosen], local[:, 1 - chosen], p)
+        else:
+            value = nway_preference_loss(pair, local, chosen_t, p)
     elif shown_t.shape[1] == 2:
         rejected = shown_t[:, 1 - chosen]
         value = soft_preference_loss(dist, shown_t[:, chosen], rejected, p)

@@ -72,6 +72,6 @@ PUSH = TaskSpec(
     PhiSpec("cube_mass", cube_masses, check_cube_mass),
     ClipSpec(PUSH_CLIP_TICKS, PushClipMeter, camera="push", goal_disc=False),
     ContactSpec(contact_force, lambda env: None, presses=False),
-    slice_fields=("tool_pos", "force", "x0", "cube_pos"),
+    slice_fields=("tool_pos", "force", "x0", "cube_xy"),
     distance_key="cube_distance",
 )

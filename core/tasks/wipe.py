@@ -11,9 +11,11 @@ from core.sim.scene import Scene
 from core.tasks.candidates import desk_heights
 from core.tasks.spec import ClipSpec, ContactSpec, Info, PhiSpec, TaskEnv, TaskSpec
 
-WIPE_CLIP_TICKS = 40
-"""A wipe preference clip: 2 s of sliding at 20 Hz, whatever happens (the in-band
-fraction and the press force are read over the same stretch of every clip)."""
+WIPE_CLIP_TICKS = 60
+"""A wipe preference clip: 3 s at 20 Hz, whatever happens (the in-band fraction and the
+press force are read over the same stretch of every clip). Episodes start 1 cm above
+the highest desk and descend at most 0.10 m/s, so a low desk takes up to ~1.3 s to
+reach; 3 s leaves at least 1.7 s of wiping."""
 
 
 def nominal_press_force(env: TaskEnv) -> float | None:

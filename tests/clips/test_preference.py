@@ -94,9 +94,9 @@ def test_wipe_clips_of_one_seed_share_a_start_state(
 
 def test_a_wipe_clip_runs_the_task_tables_fixed_length(wipe_env: WipeEnv) -> None:
     run = run_preference_clip(wipe_env, EXPERT, 0.81, 0.8, 0)
-    assert TASKS["wipe"].clip_ticks == 40
-    assert run.ticks == 40  # 2 s, whatever happens: the meter never ends a wipe clip
-    assert run.outcome.frame_scores is not None and len(run.outcome.frame_scores) == 40
+    assert TASKS["wipe"].clip_ticks == 60
+    assert run.ticks == 60  # 3 s, whatever happens: the meter never ends a wipe clip
+    assert run.outcome.frame_scores is not None and len(run.outcome.frame_scores) == 60
 
 
 def test_push_clips_report_the_cube_distance(renderer: ClipRenderer, push_env: PushEnv) -> None:

@@ -38,7 +38,7 @@ def test_observation_carries_joint_state_pose_and_force() -> None:
     np.testing.assert_allclose(obs[WipeEnv.OBS["tool_pos"]], env.scene.tool_pos)
     np.testing.assert_allclose(obs[WipeEnv.OBS["goal"]], (0.6, 0.1))
     assert info["desk_height"] == pytest.approx(0.78)
-    for _ in range(20):
+    for _ in range(40):  # from the 0.87 m approach height down to 0.78 m, then pressing
         obs, _, _, _, info = env.step(env.expert_action())
     # Pressing: the measured z force in the observation agrees with the contact force.
     assert obs[WipeEnv.OBS["force"]][2] == pytest.approx(info["contact_force"], rel=0.2, abs=1)
@@ -50,14 +50,14 @@ def test_wipe_expert_reaches_goal_in_the_safe_band(seed: int) -> None:
     env = WipeEnv()
     env.reset(seed=seed, options={"desk_height": float(np.linspace(0.76, 0.86, 4)[seed])})
     bands, contacts = [], []
-    for _ in range(env.max_steps):
-        _, _, terminated, truncated, info = env.step(env.expert_action())
+    for _ in range(env.max_steps):  # the whole episode: a near goal is reached mid-descent
+        _, _, _, _, info = env.step(env.expert_action())
         bands.append(info["in_band_fraction"])
         contacts.append(info["contact_fraction"])
-        if terminated or truncated:
-            break
-    assert terminated and info["goal_distance"] < 0.015
-    assert np.mean(bands[5:]) > 0.9  # after the first ticks of lowering into contact
+    assert info["goal_distance"] < 0.015
+    first = int(np.flatnonzero(np.array(contacts) > 0)[0])
+    assert np.mean(bands[first + 1 :]) > 0.9  # in the safe band from first contact on
+    assert info["max_contact_force"] < 60.0
 
 
 def test_push_expert_moves_the_cube_to_the_target() -> None:

@@ -101,3 +101,21 @@ def test_queries_are_validated() -> None:
         ScriptedPreferenceTeacher().prefer(wipe(0.5), rng)
     with pytest.raises(ValueError, match="same task"):
         ScriptedPreferenceTeacher().prefer([*wipe(0.5), *push(0.1)], rng)
+
+
+def test_closest_candidate_teacher_prefers_the_nearest_and_errs_at_its_wrong_rate() -> None:
+    from core.humans.base import QueryTruth
+    from core.humans.preference import ClosestCandidateTeacher
+
+    truth = QueryTruth((0.77, 0.78), 0.777)
+    rng = np.random.default_rng(0)
+    assert ClosestCandidateTeacher().prefer([], rng, truth).choice == 1
+    assert ClosestCandidateTeacher(1.0).prefer([], rng, truth).choice == 0
+    answers = [ClosestCandidateTeacher(0.25).prefer([], rng, truth).choice for _ in range(4000)]
+    assert abs(answers.count(0) / 4000 - 0.25) < 0.03
+    # With three clips "the opposite" is the farthest candidate.
+    three = QueryTruth((0.5, 0.9, 0.6), 0.55)
+    assert ClosestCandidateTeacher(1.0).prefer([], rng, three).choice == 1
+    assert ClosestCandidateTeacher().prefer([], rng, QueryTruth((0.25, 0.75), 0.5)).kind == "tie"
+    with pytest.raises(ValueError, match="truth"):
+        ClosestCandidateTeacher().prefer([], rng)

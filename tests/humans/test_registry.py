@@ -3,12 +3,19 @@ import math
 import pytest
 
 from core.humans.feedback import ScriptedFeedbackTeacher
-from core.humans.preference import BPrefTeacher, ScriptedPreferenceTeacher
+from core.humans.preference import (
+    BPrefTeacher,
+    ClosestCandidateTeacher,
+    ScriptedPreferenceTeacher,
+)
 from core.humans.registry import make_feedback_teacher, make_preference_teacher
 
 
 def test_preference_specs() -> None:
-    assert make_preference_teacher("perfect") == ScriptedPreferenceTeacher(0.0)
+    assert make_preference_teacher("perfect") == ClosestCandidateTeacher(0.0)
+    assert make_preference_teacher("wrong:0.25") == ClosestCandidateTeacher(0.25)
+    assert make_preference_teacher("visible") == ScriptedPreferenceTeacher(0.0)
+    assert make_preference_teacher("visible:0.1") == ScriptedPreferenceTeacher(0.1)
     assert make_preference_teacher("mistake:0.25") == ScriptedPreferenceTeacher(0.25)
     assert make_preference_teacher("bpref:beta=1,gamma=0.99,skip=0.0,equal=0.05,eps=0.1") == (
         BPrefTeacher(

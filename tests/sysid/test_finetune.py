@@ -128,3 +128,50 @@ def test_max_grad_norm_bounds_one_answers_step() -> None:
         FinetuneConfig(max_grad_norm=-1.0)
     with pytest.raises(ValueError, match=r"max_grad_norm.*0\.0"):
         apply_preference(model(), X, [1, 3], PreferenceAnswer.choose(1), max_grad_norm=0.0)
+
+
+def _bimodal_model() -> tuple[SIModel, torch.Tensor]:
+    """A small SI whose belief over the cube masses peaks at 0.5 and 0.9 kg."""
+    from core.sysid.training import PretrainConfig, pretrain_si
+
+    torch.manual_seed(0)
+    x = torch.randn(64, 6)
+    target = np.full(10, 0.02)
+    target[4], target[8] = 0.45, 0.39  # 0.5 kg and 0.9 kg
+    si = SIModel(6, 10)
+    pretrain_si(si, x, np.tile(target / target.sum(), (64, 1)), PretrainConfig(epochs=300))
+    return si, x
+
+
+@pytest.mark.parametrize("over_shown", [False, True])
+def test_bimodal_belief_and_a_perfect_teacher(over_shown: bool) -> None:
+    """Truth 0.5 kg, asked 0.6 vs 0.9 again and again; the teacher picks 0.6 each time.
+
+    Over all of Φ (the literal reading) Eq 2 keeps the rejected 0.9 (its weight
+    D - p is positive) and drains the unshown truth: the estimate moves away from it.
+    Conditioned on the shown pair the truth keeps its mass and the estimate improves.
+    """
+    from core.humans.base import QueryTruth
+    from core.humans.preference import ClosestCandidateTeacher
+
+    si, x = _bimodal_model()
+    c = candidates_for("push")
+    with torch.no_grad():
+        start = si.session_distribution(x)[0].numpy()
+    assert start[4] > 0.3 and start[8] > 0.3
+    est0 = si.estimate(x, c)
+    teacher, rng = ClosestCandidateTeacher(), np.random.default_rng(0)
+    for _ in range(10):
+        answer = teacher.prefer([], rng, QueryTruth((0.6, 0.9), 0.5))
+        apply_preference(si, x, [5, 8], answer, lr=0.05, max_grad_norm=1.0, over_shown=over_shown)
+    with torch.no_grad():
+        end = si.session_distribution(x)[0].numpy()
+    est1 = si.estimate(x, c)
+    if over_shown:
+        assert abs(est1 - 0.5) < abs(est0 - 0.5) - 0.05
+        assert end[8] < 0.5 * start[8]
+        assert end[4] > start[4]
+    else:  # the divergence the conditioned update fixes (0.658 -> 0.699 kg here)
+        assert abs(est1 - 0.5) > abs(est0 - 0.5) + 0.02
+        assert end[4] < 0.5 * start[4]
+        assert end[8] > start[8]
