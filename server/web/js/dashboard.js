@@ -82,6 +82,7 @@ async function refreshStudies() {
     a.dataset.focusKey = `join-${study.id}`;
     join.append(a);
     const exp = document.createElement("td");
+    exp.className = "actions";
     for (const format of ["jsonl", "csv"]) {
       const b = document.createElement("button");
       b.className = "secondary";
