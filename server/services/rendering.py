@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import base64
 import time
-from pathlib import Path
 
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
+from core.clips import FeedbackGrid, FeedbackSimulator, FilmedPreference, PreferenceSimulator
+from core.render.encode import Clip as RenderedClip
+from core.sysid.slices import run_slices
 from server.db import transaction
 from server.models import Clip, Job, Query, StudySession, utcnow
 from server.payloads import (
@@ -29,9 +31,9 @@ from server.payloads import (
     StepRow,
 )
 from server.services import jobs
+from server.services.blobs import npy_bytes, npy_load
 from server.services.coach_updates import likely_moves
 from server.services.job_keys import JobKey
-from server.services.sim import FeedbackGrid, FeedbackSimulator, PreferenceClip, PreferenceSimulator
 from server.services.streams import seq_of, stream_budget
 from server.services.studies import (
     candidate_values,
@@ -51,25 +53,17 @@ from server.statuses import (
 
 
 def _clip_row(
-    query_id: str,
-    position: int,
-    path: Path,
-    key: str,
-    frames: int,
-    fps: float,
-    width: int,
-    height: int,
-    candidate_index: int | None = None,
+    query_id: str, position: int, clip: RenderedClip, candidate_index: int | None = None
 ) -> Clip:
     return Clip(
         query_id=query_id,
         position=position,
-        sha256=key,
-        size=path.stat().st_size,
-        frames=frames,
-        fps=fps,
-        width=width,
-        height=height,
+        sha256=clip.key,
+        size=clip.path.stat().st_size,
+        frames=clip.n_frames,
+        fps=clip.fps,
+        width=clip.width,
+        height=clip.height,
         candidate_index=candidate_index,
     )
 
@@ -194,18 +188,7 @@ def render_feedback(
         row.sim_state = result.post_state
         row.render_s = result.render_s
         db.flush()
-        db.add(
-            _clip_row(
-                row.id,
-                0,
-                result.clip_path,
-                result.clip_key,
-                result.frames,
-                result.fps,
-                result.width,
-                result.height,
-            )
-        )
+        db.add(_clip_row(row.id, 0, result.clip))
         if promote:
             row.status = QueryStatus.READY
             row.ready_at = utcnow()
@@ -258,8 +241,7 @@ def render_preference(
     todo = [p for p in range(len(shown)) if (only is None or p == only) and p not in done]
     for pos in todo:
         t0 = time.perf_counter()
-        out = sim.rollout(task, true_phi, values[shown[pos]], seed, ticks, render=True)
-        assert isinstance(out, PreferenceClip)
+        out = sim.film(task, true_phi, values[shown[pos]], seed, max_ticks=ticks)
         _store_preference_clip(factory, qid, pos, shown, values, out, time.perf_counter() - t0)
 
 
@@ -269,11 +251,10 @@ def _store_preference_clip(
     pos: int,
     shown: list[int],
     values: list[float],
-    c: PreferenceClip,
+    c: FilmedPreference,
     render_s: float,
 ) -> None:
-    from server.services.sim import npy_bytes, npy_load
-
+    slices = run_slices(c.run.outcome.task, c.run.observations, c.run.actions)
     with transaction(factory) as db:
         q = db.get(Query, qid, with_for_update=True)
         assert q is not None
@@ -282,12 +263,12 @@ def _store_preference_clip(
         if q.status != QueryStatus.RENDERING or str(pos) in parts:
             return
         i = shown[pos]
-        db.add(_clip_row(q.id, pos, c.clip_path, c.clip_key, c.frames, c.fps, c.width, c.height, i))
+        db.add(_clip_row(q.id, pos, c.clip, i))
         part = {
             "candidate_index": i,
             "candidate": values[i],
-            "outcome": c.outcome,
-            "slices": base64.b64encode(npy_bytes(c.slices)).decode(),
+            "outcome": c.run.outcome.to_dict(),
+            "slices": base64.b64encode(npy_bytes(slices)).decode(),
         }
         parts[str(pos)] = ClipPart.model_validate(part)
         q.render_s = (q.render_s or 0.0) + render_s

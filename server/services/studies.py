@@ -9,9 +9,8 @@ from sqlalchemy.orm import Session
 
 from core.planner.abstract_env import AbstractEnvConfig
 from core.planner.grid import GridSpec, GridWorld
-from core.policy.tasks import candidates_for
-from core.sim.params import check_cube_mass, check_desk_height
-from core.sysid.candidates import CandidateSet
+from core.tasks import candidates_for, task_spec
+from core.tasks.candidates import CandidateSet
 from server.models import Researcher, Study, StudySession
 from server.schemas import StudyConfig, StudyCreate, StudyPublic
 
@@ -25,7 +24,8 @@ class StudyInvalid(ValueError):
 
 
 def default_clip_ticks(task: str) -> int:
-    return 40 if task == "wipe" else 100
+    """The task table's clip length: what the paper figures are measured on too."""
+    return task_spec(task).clip_ticks
 
 
 def episode_steps(cfg: StudyConfig) -> int:
@@ -58,7 +58,7 @@ def validate_config(cfg: StudyConfig) -> list[str]:
         except ValueError as err:
             reasons.append(f"grid {cfg.grid_rows}x{cfg.grid_cols}: {err}")
     values = candidate_values(cfg)
-    check = check_desk_height if cfg.task == "wipe" else check_cube_mass
+    check = task_spec(cfg.task).check_phi
     try:
         for v in values:
             check(v)
