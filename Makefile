@@ -30,8 +30,8 @@ test: lint
 # Schemathesis run with more examples; `make test` runs 4 kills on SQLite.
 test-faults: $(STAMP)
 	COACHLAB_FAULT_KILLS=12 COACHLAB_FAULT_BACKENDS=sqlite,postgres \
-	  $(BIN)/pytest -q -s tests/server/test_faults.py
-	COACHLAB_FUZZ_EXAMPLES=100 $(BIN)/pytest -q tests/server/test_fuzz.py
+	  $(BIN)/pytest -q -s tests/system/test_faults.py
+	COACHLAB_FUZZ_EXAMPLES=100 $(BIN)/pytest -q tests/system/test_fuzz.py
 
 # Python style and types, dead code ([tool.vulture] in pyproject.toml), web page format.
 lint: $(STAMP) $(NODE_STAMP)

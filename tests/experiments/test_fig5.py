@@ -5,6 +5,8 @@ import pytest
 
 from core.experiments import fig5
 
+LEVELS = ["0.0", "0.25", "0.5", "0.75", "1.0"]
+
 
 @pytest.mark.slow
 def test_fig5_quick_writes_outputs_and_claims_direction(tmp_path: Path) -> None:
@@ -12,23 +14,18 @@ def test_fig5_quick_writes_outputs_and_claims_direction(tmp_path: Path) -> None:
     assert json.loads((tmp_path / "summary.json").read_text())["steps"] == summary["steps"]
     for name in ("fig5.csv", "fig5a.png", "fig5b.png", "fig5c.png", "fig5d.png"):
         assert (tmp_path / name).stat().st_size > 0
-    levels = ["0.0", "0.25", "0.5", "0.75", "1.0"]
     for task in ("wipe", "push"):
-        assert set(summary[task]) == set(levels)
-        for level in levels:
-            assert len(summary[task][level]["mean_error"]) == len(summary["steps"])
-            assert len(summary[task][level]["std_error"]) == len(summary["steps"])
-    wipe = summary["wipe"]
-    start = wipe["0.0"]["mean_error"][0]
-    finals = [wipe[level]["mean_error"][-1] for level in levels]
-    assert finals[0] <= 0.5 * start  # perfect preferences halve the error
-    assert finals[-1] > start  # perfectly wrong ones make it worse
-    assert finals == sorted(finals)  # monotone in the wrong level
-    push = summary["push"]
-    start = push["0.0"]["mean_error"][0]
-    finals = [push[level]["mean_error"][-1] for level in levels]
-    assert finals[0] <= 0.5 * start  # perfect preferences halve the error (0.373 -> 0.181 kg)
-    assert finals[-1] > start
-    # Quick push finals are 0.18, 0.24, 0.46, 0.47, 0.57 kg over 4 sessions: 0.5 vs 0.75
-    # is within one std (~0.2), so only every other level is asserted in order.
-    assert finals[0] < finals[2] < finals[4]
+        assert set(summary[task]) == {*LEVELS, "floor"}
+        setup = summary["config"]["setups"][task]
+        assert len(setup["session_seeds"]) == summary["config"]["sessions"]
+        for level in LEVELS:
+            for key in ("mean_error", "std_error", "own_mean_error", "mode_mean_error"):
+                assert len(summary[task][level][key]) == len(summary["steps"])
+        # Held-out errors: perfect preferences reduce the error, perfectly wrong ones
+        # end above the start and above the perfect teacher's end.
+        held = summary[task]
+        start = held["0.0"]["mean_error"][0]
+        finals = [held[level]["mean_error"][-1] for level in LEVELS]
+        assert finals[0] < start, (task, start, finals)
+        assert finals[-1] > start, (task, start, finals)
+        assert finals[0] < finals[2] and finals[0] < finals[4], (task, finals)

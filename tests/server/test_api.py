@@ -12,7 +12,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.models import Answer, Job, ModelVersion
-from tests.server.conftest import Workers, feedback_study, preference_study
+from tests.support.server import Workers, feedback_study, preference_study
 
 
 def _counts(factory: sessionmaker[Session]) -> tuple[int, int, int]:

@@ -21,7 +21,7 @@ from server.models import Researcher
 from server.security import clip_path, hash_token, is_salted, verify_secret
 from server.services.researchers import add_researcher
 from server.settings import Settings
-from tests.server.conftest import Workers, preference_study
+from tests.support.server import Workers, preference_study
 
 IDENTITIES = ("anonymous", "participant_a", "participant_b", "researcher", "other_researcher")
 

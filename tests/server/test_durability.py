@@ -9,7 +9,7 @@ from sqlalchemy import text
 
 from server.db import make_engine
 from server.settings import Settings
-from tests.server.conftest import TOKEN
+from tests.support.server import TOKEN
 
 FULL, NORMAL = 2, 1  # what PRAGMA synchronous reports
 

@@ -36,7 +36,7 @@ from server.payloads import (
     update_job,
 )
 from server.statuses import JobKind, JobOp, ModelKind, QueryKind, QueryStatus
-from tests.server.conftest import Workers, feedback_study
+from tests.support.server import Workers, feedback_study
 
 ROW: dict[str, Any] = {
     "step_index": 1,

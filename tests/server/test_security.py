@@ -27,7 +27,7 @@ from server.security import (
 )
 from server.services.researchers import add_researcher
 from server.settings import Settings
-from tests.server.conftest import TOKEN, Workers, feedback_study
+from tests.support.server import TOKEN, Workers, feedback_study
 
 SECRET = "correct horse battery staple 2718281828"
 

@@ -19,7 +19,7 @@ from server.db import make_engine, make_session_factory
 from server.models import Researcher, Study
 from server.security import verify_secret
 from server.settings import Settings
-from tests.server.conftest import TOKEN, pg_database
+from tests.support.server import TOKEN, pg_database
 
 STARTS = 3
 """Processes starting at once in each round."""

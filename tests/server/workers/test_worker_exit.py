@@ -9,7 +9,7 @@ from pathlib import Path
 
 from server.bootstrap import migrate
 from server.settings import Settings
-from tests.server.conftest import TOKEN
+from tests.support.server import TOKEN
 
 
 def test_worker_whose_parent_died_during_its_start_exits(tmp_path: Path) -> None:

@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.models import Clip, Job, Query, StudySession
 from server.services.jobs import claim_render
 from server.statuses import QueryStatus
-from tests.server.conftest import Workers, feedback_study
+from tests.support.server import Workers, feedback_study
 
 
 def _join(client: TestClient, study_id: str) -> tuple[dict[str, str], str]:

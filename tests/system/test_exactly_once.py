@@ -27,7 +27,7 @@ from server.settings import Settings
 from server.statuses import JobStatus
 from server.workers import runner
 from server.workers.runner import Worker
-from tests.server.conftest import Workers, feedback_study
+from tests.support.server import Workers, feedback_study
 
 
 @contextmanager

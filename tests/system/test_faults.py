@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.server.cluster import Cluster, Participants, audit, small_both_study, wait_applied
-from tests.server.conftest import pg_database
+from tests.support.cluster import Cluster, Participants, audit, small_both_study, wait_applied
+from tests.support.server import pg_database
 
 KILLS = int(os.environ.get("COACHLAB_FAULT_KILLS", "4"))
 BACKENDS = os.environ.get("COACHLAB_FAULT_BACKENDS", "sqlite").split(",")

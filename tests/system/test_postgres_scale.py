@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from tests.server.cluster import Cluster, Participants, audit, small_both_study, wait_applied
-from tests.server.conftest import pg_database
+from tests.support.cluster import Cluster, Participants, audit, small_both_study, wait_applied
 from tests.support.postgres import PostgresServer
+from tests.support.server import pg_database
 
 BUDGET = 4
 

@@ -24,7 +24,7 @@ from server.app import create_app  # noqa: E402
 from server.bootstrap import bootstrap, migrate  # noqa: E402
 from server.db import make_engine, make_session_factory  # noqa: E402
 from server.settings import Settings  # noqa: E402
-from tests.server.conftest import TOKEN, Workers, preference_study  # noqa: E402
+from tests.support.server import TOKEN, Workers, preference_study  # noqa: E402
 
 EXCLUDED = [
     # A schema-valid study can still be one core cannot run (cross-field rules: feedback

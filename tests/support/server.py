@@ -1,0 +1,145 @@
+"""Server fixtures: a fresh database per test, migrated; the app in a TestClient; workers
+run inline. `tests/server/conftest.py` and `tests/system/conftest.py` load them.
+
+Every test that uses the `settings` fixture (and so `factory`, `client`, `workers`)
+runs twice: on a fresh SQLite file and on a fresh database of a real PostgreSQL 15
+server, one server per test session (per xdist worker). The PostgreSQL half is
+skipped only when PostgreSQL is not installed and CI is unset.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.app import create_app
+from server.bootstrap import bootstrap, migrate
+from server.db import make_engine, make_session_factory
+from server.settings import Settings
+from server.workers.runner import Worker
+from tests.support.postgres import PostgresServer, find_pg_bin
+
+TOKEN = "test-researcher-token-0123456789"
+BACKENDS = ("sqlite", "postgres")
+
+
+@pytest.fixture(scope="session")
+def pg_server() -> Iterator[PostgresServer]:
+    """One throwaway PostgreSQL server for the whole test session."""
+    if find_pg_bin() is None:
+        if os.environ.get("CI"):
+            pytest.fail("PostgreSQL is not installed (CI must run the PostgreSQL half)")
+        pytest.skip("PostgreSQL is not installed (CI unset): SQLite only")
+    srv = PostgresServer().start()
+    yield srv
+    srv.stop()
+
+
+def pg_database(srv: PostgresServer) -> Iterator[str]:
+    """A fresh database on `srv` (dropped afterwards, connections and all); yields its URL."""
+    import psycopg
+
+    name = f"t_{uuid.uuid4().hex[:16]}"
+    admin = f"host=127.0.0.1 port={srv.port} user=postgres dbname=postgres"
+    with psycopg.connect(admin, autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    yield srv.url.rsplit("/", 1)[0] + f"/{name}"
+    with psycopg.connect(admin, autocommit=True) as conn:
+        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+@pytest.fixture(params=BACKENDS)
+def database_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'coachlab.db'}"
+        return
+    yield from pg_database(request.getfixturevalue("pg_server"))
+
+
+@pytest.fixture
+def settings(tmp_path: Path, database_url: str) -> Settings:
+    return Settings(
+        environment="test",
+        database_url=database_url,
+        data_dir=tmp_path / "data",
+        models_dir=tmp_path / "models",
+        researcher_token=TOKEN,
+    )
+
+
+@pytest.fixture
+def factory(settings: Settings) -> Iterator[sessionmaker[Session]]:
+    migrate(settings)
+    engine = make_engine(settings)
+    f = make_session_factory(engine)
+    bootstrap(settings, f, demo=False)
+    yield f
+    engine.dispose()
+
+
+@pytest.fixture
+def client(settings: Settings, factory: sessionmaker[Session]) -> Iterator[TestClient]:
+    with TestClient(create_app(settings, factory)) as c:
+        yield c
+
+
+@pytest.fixture
+def researcher() -> dict[str, str]:
+    return {"Authorization": f"Bearer {TOKEN}"}
+
+
+class Workers:
+    """One worker of each kind, pumped by the test until no job is left."""
+
+    def __init__(self, settings: Settings, factory: sessionmaker[Session]) -> None:
+        self.workers = [Worker(k, settings, factory) for k in ("coach", "sysid", "render")]
+        for w in self.workers:
+            w._setup()
+
+    def drain(self, limit: int = 200) -> int:
+        n = 0
+        while n < limit:
+            busy = [w.run_once() for w in self.workers]
+            if not any(busy):
+                return n
+            n += 1
+        raise AssertionError("workers did not go idle")
+
+
+@pytest.fixture
+def workers(settings: Settings, factory: sessionmaker[Session]) -> Workers:
+    return Workers(settings, factory)
+
+
+def feedback_study(**over: Any) -> dict[str, Any]:
+    body: dict[str, Any] = {
+        "name": "fb",
+        "task": "wipe",
+        "mode": "feedback",
+        "grid_rows": 2,
+        "grid_cols": 2,
+        "episode_steps": 4,
+        "budget": 3,
+        "coach_alpha": 1.0,
+    }
+    return {**body, **over}
+
+
+def preference_study(**over: Any) -> dict[str, Any]:
+    body: dict[str, Any] = {
+        "name": "pref",
+        "task": "wipe",
+        "mode": "preference",
+        "budget": 2,
+        "clip_ticks": 10,
+        "true_phi": {"kind": "fixed", "value": 0.84},
+        "sampling": "uniform",
+    }
+    return {**body, **over}
