@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 from server.services.jobs import JOB_KINDS
@@ -200,9 +201,6 @@ def _worker(args: argparse.Namespace) -> int:
 
     w = Worker(args.kind, Settings())
     if args.exit_with_parent:  # started by `coachlab serve`: end when it does
-        import signal
-        import threading
-
         # The pid comes from the parent itself: read here, after a slow start (imports),
         # getppid() would already name init if the parent died meanwhile.
         parent = args.parent_pid if args.parent_pid is not None else os.getppid()
@@ -213,9 +211,20 @@ def _worker(args: argparse.Namespace) -> int:
                     return
             w.stop.set()
 
+        def on_term(_signum: int, _frame: object) -> None:
+            w.stop.set()  # in the loop: stop after the current job
+            if not w.ready.is_set():
+                raise KeyboardInterrupt  # still loading: nothing claimed, nothing to finish
+
         threading.Thread(target=watch, daemon=True).start()
-        signal.signal(signal.SIGTERM, lambda *_: w.stop.set())
+        signal.signal(signal.SIGTERM, on_term)
     print(f"coachlab worker {args.kind} ({w.worker_id}) polling", flush=True)
+
+    def announce_ready() -> None:  # once loaded and warmed up, from the first claim on
+        if w.ready.wait(timeout=3600):
+            print(f"coachlab worker {args.kind} ({w.worker_id}) ready", flush=True)
+
+    threading.Thread(target=announce_ready, daemon=True).start()
     with contextlib.suppress(KeyboardInterrupt):
         w.run()
     _skip_final_collection()

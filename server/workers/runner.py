@@ -45,6 +45,8 @@ class Worker:
         self.factory = factory or make_session_factory(make_engine(settings))
         self.worker_id = f"{socket.gethostname()}:{os.getpid()}:{kind}:{threading.get_ident()}"
         self.stop = threading.Event()
+        self.ready = threading.Event()
+        """Set once setup and warm-up are done, before the first claim."""
         self.processed = 0
         self.role = ROLES[self.kind](self)
 
@@ -71,6 +73,7 @@ class Worker:
         self.role.warm_up()
         peek = jobs.QueuePeek(self.settings.database_url, self.kind)
         last_claim = 0.0
+        self.ready.set()
         while not self.stop.is_set():
             now = time.monotonic()
             if peek.usable and now - last_claim < FULL_CLAIM_EVERY_S and not peek.queued():

@@ -49,8 +49,18 @@ def _alive(pid: int) -> bool:
     return stat[stat.rindex(")") + 2] != "Z"
 
 
-@pytest.mark.parametrize("when", ["right after start", "workers loading", "workers idle"])
-def test_sigterm_stops_the_server_and_its_render_workers(tmp_path: Path, when: str) -> None:
+@pytest.mark.parametrize(
+    ("sig", "when"),
+    [
+        (signal.SIGTERM, "right after start"),
+        (signal.SIGTERM, "workers loading"),
+        (signal.SIGTERM, "workers idle"),
+        (signal.SIGINT, "workers idle"),  # Ctrl-C: the path SIGTERM now shares
+    ],
+)
+def test_sigterm_stops_the_server_and_its_render_workers(
+    tmp_path: Path, sig: signal.Signals, when: str
+) -> None:
     port = free_port()
     env = {
         **os.environ,
@@ -78,15 +88,15 @@ def test_sigterm_stops_the_server_and_its_render_workers(tmp_path: Path, when: s
             assert time.monotonic() < deadline, log.read_text()
             time.sleep(0.05)
         kids = _children(proc.pid)
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(sig)
         t0 = time.monotonic()
         try:
             rc = proc.wait(GONE_WITHIN_S)
         except subprocess.TimeoutExpired:
             proc.wait(30)
             took = time.monotonic() - t0
-            raise AssertionError(f"ran {took:.1f} s after SIGTERM:\n{log.read_text()}") from None
-        print(f"{when}: server gone {time.monotonic() - t0:.2f} s after SIGTERM")
+            raise AssertionError(f"ran {took:.1f} s after {sig.name}:\n{log.read_text()}") from None
+        print(f"{sig.name}, {when}: server gone {time.monotonic() - t0:.2f} s after it")
         left = {k for k in kids if _alive(k)}
         while left and time.monotonic() - t0 < GONE_WITHIN_S:
             time.sleep(0.05)
