@@ -15,8 +15,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.db import make_engine, make_session_factory
 from server.deps import reject_undeclared_query
 from server.middleware import BodyLimit, SecurityHeaders
-from server.routes import clips, pages, participant, research, studies
-from server.schemas import ErrorPublic, HealthPublic
+from server.routes import clips, health, pages, participant, research, studies
+from server.schemas import ErrorPublic
 from server.settings import Settings, get_settings
 
 VERSION = "0.1.0"
@@ -74,11 +74,7 @@ def create_app(
     api.include_router(research.router)
     api.include_router(clips.router)
 
-    @api.get("/health", response_model=HealthPublic, tags=["meta"])
-    def health() -> HealthPublic:
-        return HealthPublic(
-            status="ok", database=settings.database_url.split(":")[0], version=VERSION
-        )
+    api.include_router(health.router)
 
     app.include_router(api)
     app.include_router(pages.router)

@@ -10,6 +10,7 @@ and so an acknowledged answer, is on disk before it is reported, power loss incl
 from __future__ import annotations
 
 import asyncio
+import logging
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -17,9 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import Connection, Engine, create_engine, event, text
+from sqlalchemy.exc import DBAPIError, SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.settings import Settings
+
+log = logging.getLogger("coachlab.db")
 
 
 class WriterBusy(RuntimeError):
@@ -36,11 +40,17 @@ def _on_event_loop() -> bool:
 
 
 def sqlite_path(url: str) -> Path | None:
-    """The database file of a `sqlite:///` URL (None for in-memory or other backends)."""
+    """The database file of a `sqlite:///` URL (None for in-memory or other backends),
+    also of a URI filename (`sqlite:///file:PATH?mode=ro&uri=true`)."""
     prefix = "sqlite:///"
-    if url.startswith(prefix) and url[len(prefix) :] not in ("", ":memory:"):
-        return Path(url[len(prefix) :])
-    return None
+    if not url.startswith(prefix):
+        return None
+    name = url[len(prefix) :]
+    if name.startswith("file:"):
+        name = name[len("file:") :].partition("?")[0]
+    if name in ("", ":memory:"):
+        return None
+    return Path(name)
 
 
 def make_engine(settings: Settings) -> Engine:
@@ -136,6 +146,29 @@ def lock_schema(conn: Connection | Session) -> None:
         conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": SCHEMA_LOCK_KEY})
     elif bind.dialect.name == "sqlite":
         conn.execute(text("SELECT 1"))  # begins the transaction: BEGIN IMMEDIATE
+
+
+PROBE_SQL = "UPDATE alembic_version SET version_num = version_num"
+"""The health probe's write: the one alembic_version row set to itself, then rolled back."""
+
+
+def write_probe(factory: sessionmaker[Session]) -> str | None:
+    """None if the store accepts a write now, else the name of the error it refused one
+    with. Nothing changes: the probe rolls back. On SQLite it takes the writer lock (BEGIN
+    IMMEDIATE) and writes a page, so a read-only file, directory, mount or connection
+    (`mode=ro`, `query_only`) fails it; on PostgreSQL a read-only transaction or a
+    standby does. Cheap: no fsync, one row lock held for a moment."""
+    try:
+        with factory() as db:
+            try:
+                db.execute(text(PROBE_SQL))
+            finally:
+                db.rollback()
+    except SQLAlchemyError as exc:
+        log.warning("store write probe failed: %s", exc)
+        cause = exc.orig if isinstance(exc, DBAPIError) and exc.orig is not None else exc
+        return type(cause).__name__
+    return None
 
 
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:
