@@ -18,6 +18,7 @@ FIGURES: dict[str, str] = {
     "fig4b": "core.experiments.fig4b",
     "fig5": "core.experiments.fig5",
     "fig6": "core.experiments.fig6",
+    "teacher-bias": "core.experiments.teacher_bias",
 }
 
 
@@ -29,13 +30,21 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--quick", action="store_true", help="small seeded run (seconds), for tests"
     )
     parser.add_argument("--seed", type=int, default=0, help="master random seed")
+    parser.add_argument(
+        "--teacher",
+        default=None,
+        help="fig4b: a preference teacher spec (default 'perfect'); fig5: the teacher "
+        "family, 'perfect' (the closest candidate, wrong level w) or 'visible' (judges "
+        "the clips, mistake rate w)",
+    )
     parser.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
     module = importlib.import_module(FIGURES[args.figure])
     args.out.mkdir(parents=True, exist_ok=True)
-    summary: dict[str, Any] = module.run(args.out, quick=args.quick, seed=args.seed)
+    extra = {} if args.teacher is None else {"teacher": args.teacher}
+    summary: dict[str, Any] = module.run(args.out, quick=args.quick, seed=args.seed, **extra)
     print(json.dumps(summary, indent=2))
     print(f"wrote {args.out}/summary.json and figures")
     return 0

@@ -1,12 +1,16 @@
 """Fig 4(b): desk-height estimation error of OSI, SI + preferences (Eq 2) and SI + CE.
 
-At each ground-truth desk height, several sessions: the session's slices come
-from one rollout of the controller believing the prior (0.81 m). OSI estimates
-from those slices directly (it has no use for preferences); SI is fine-tuned for
-`steps` preference steps with the soft loss (Eq 2) or the standard CE ablation,
-each from the same pretrained weights, with the same teacher, candidate draws
-and clip seeds, and the same learning rate. The teacher errs with probability
-0.1 (a careful but imperfect person).
+Ground truths are drawn from the continuous range Φ covers (between candidates, not on
+them). At each truth, several sessions: the session's own slices come from one rollout
+of the controller believing the prior (0.81 m), and two more rollouts of the same world
+with fresh seeds are held out. OSI estimates from the own slices (it has no use for
+preferences); SI is fine-tuned for `steps` preference steps with the soft loss (Eq 2)
+or the standard CE ablation, each from the same pretrained weights, with the same
+teacher, candidate draws and learning rate. Every method is then scored on the held-out
+rollouts (the headline) and on the own slices; OSI gets the same data, trained on the
+same continuous φ. `floor` is the nearest candidate's error, the best a single
+candidate can do. The default teacher is the paper's faked human ("perfect": the
+candidate closest to the truth).
 """
 
 from __future__ import annotations
@@ -17,65 +21,103 @@ from typing import Any
 
 import numpy as np
 
-from core.experiments.sysid_common import experiment_models, pyplot, write_csv, write_summary
-from core.humans.preference import ScriptedPreferenceTeacher
-from core.pretrain_cli import prior_phi
+from core.experiments.sysid_common import (
+    draw_truths,
+    experiment_models,
+    make_world,
+    nearest_candidate_error,
+    pyplot,
+    score,
+    write_csv,
+    write_summary,
+)
+from core.humans.registry import make_preference_teacher
 from core.sysid.finetune import FinetuneConfig, PreferenceSession
-from core.sysid.slices import rollout_slices
 from core.tasks import make_env
 
-MISTAKE_RATE = 0.1
+DEFAULT_TEACHER = "perfect"
+METHODS = ("osi", "ours", "ours_ce")
 
 
-def run(out: Path, quick: bool, seed: int) -> dict[str, Any]:
+def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
+    spec = teacher or DEFAULT_TEACHER
     models = experiment_models("wipe", quick, seed)
     c = models.candidates
-    truths = [0.77, 0.80, 0.83, 0.86] if quick else [0.76, 0.78, 0.80, 0.82, 0.84, 0.86]
-    sessions, steps = (2, 12) if quick else (6, 30)
-    teacher = ScriptedPreferenceTeacher(MISTAKE_RATE)
+    n_truths, sessions, steps = (4, 2, 12) if quick else (6, 6, 30)
+    truth_rng = np.random.default_rng(seed + 11)
+    truths = sorted(draw_truths(c, n_truths, truth_rng))
+    judge = make_preference_teacher(spec)
     env = make_env("wipe")
-    rng = np.random.default_rng(seed + 11)
-    errors: dict[str, list[list[float]]] = {"osi": [], "ours": [], "ours_ce": []}
+    rng = np.random.default_rng(seed + 12)
+    fields = ("heldout", "own", "heldout_mode")
+    errors: dict[str, dict[str, list[list[float]]]] = {k: {f: [] for f in fields} for k in METHODS}
     rows: list[list[Any]] = []
+    session_seeds: list[int] = []
     for phi in truths:
-        per: dict[str, list[float]] = {k: [] for k in errors}
+        per: dict[str, dict[str, list[float]]] = {k: {f: [] for f in fields} for k in METHODS}
         for j in range(sessions):
-            slices = rollout_slices(
-                env, models.controller, phi, prior_phi(c), int(rng.integers(2**31))
-            )
-            per["osi"].append(abs(models.osi.estimate(slices) - phi))
-            sseed = int(rng.integers(2**31))
+            world = make_world(env, models, phi, rng)
+            session_seeds.append(world.session_seed)
+            osi_own = abs(models.osi.estimate(world.slices) - phi)
+            osi_held = abs(models.osi.estimate(world.heldout) - phi)
+            for f, v in zip(fields, (osi_held, osi_own, osi_held), strict=True):
+                per["osi"][f].append(v)
             for key, loss in (("ours", "soft"), ("ours_ce", "ce")):
                 cfg = FinetuneConfig(loss=loss, sampling="belief")  # type: ignore[arg-type]
                 session = PreferenceSession(
-                    copy.deepcopy(models.si), c, env, models.controller, phi, slices, cfg
+                    copy.deepcopy(models.si), c, env, models.controller, phi, world.slices, cfg
                 )
-                srng = np.random.default_rng(sseed)
+                srng = np.random.default_rng(world.session_seed)
                 for _ in range(steps):
-                    session.step(teacher, srng)
-                per[key].append(abs(session.estimate() - phi))
-            rows += [[phi, j, k, per[k][-1]] for k in errors]
-        for k in errors:
-            errors[k].append(per[k])
+                    session.step(judge, srng)
+                sc = score(session.model, c, world)
+                for f in fields:
+                    per[key][f].append(getattr(sc, f))
+            rows += [
+                [phi, j, k, per[k]["heldout"][-1], per[k]["own"][-1], per[k]["heldout_mode"][-1]]
+                for k in METHODS
+            ]
+        for k in METHODS:
+            for f in fields:
+                errors[k][f].append(per[k][f])
     env.close()
-    summary: dict[str, Any] = {"ground_truths": truths}
-    for k, e in errors.items():
-        arr = np.array(e)
+    floor = [nearest_candidate_error(c, phi) for phi in truths]
+    summary: dict[str, Any] = {"ground_truths": [round(t, 6) for t in truths]}
+    for k in METHODS:
+        held = np.array(errors[k]["heldout"])
         summary[k] = {
-            "abs_error": arr.mean(axis=1).round(6).tolist(),
-            "std_error": arr.std(axis=1).round(6).tolist(),
-            "mean_abs_error": round(float(arr.mean()), 6),
+            "abs_error": held.mean(axis=1).round(6).tolist(),
+            "std_error": held.std(axis=1).round(6).tolist(),
+            "mean_abs_error": round(float(held.mean()), 6),
+            "own_abs_error": np.array(errors[k]["own"]).mean(axis=1).round(6).tolist(),
+            "own_mean_abs_error": round(float(np.mean(errors[k]["own"])), 6),
         }
+        if k != "osi":
+            mode = np.array(errors[k]["heldout_mode"])
+            summary[k]["mode_abs_error"] = mode.mean(axis=1).round(6).tolist()
+            summary[k]["mode_mean_abs_error"] = round(float(mode.mean()), 6)
+    summary["floor"] = {
+        "abs_error": [round(f, 6) for f in floor],
+        "mean_abs_error": round(float(np.mean(floor)), 6),
+    }
     summary["config"] = {
         "quick": quick,
         "seed": seed,
+        "truth_seed": seed + 11,
+        "session_rng_seed": seed + 12,
+        "session_seeds": session_seeds,
         "sessions_per_truth": sessions,
         "preference_steps": steps,
-        "teacher_mistake_rate": MISTAKE_RATE,
+        "teacher": spec,
+        "heldout": "2 fresh rollouts of each session's world; abs_error is held-out",
         "models": models.source,
     }
-    write_csv(out / "fig4b.csv", ["ground_truth", "session", "method", "abs_error"], rows)
+    write_csv(
+        out / "fig4b.csv",
+        ["ground_truth", "session", "method", "abs_error", "own_abs_error", "mode_abs_error"],
+        rows,
+    )
     _plot(out, summary)
     write_summary(out, summary)
     return summary
@@ -95,9 +137,18 @@ def _plot(out: Path, summary: dict[str, Any]) -> None:
             yerr=np.array(summary[key]["std_error"]) * 1000,
             label=label,
         )
-    ax.set_xticks(x, [f"{g:.2f}" for g in summary["ground_truths"]])
+    ax.scatter(
+        x,
+        np.array(summary["floor"]["abs_error"]) * 1000,
+        color="k",
+        marker="_",
+        s=200,
+        label="nearest candidate (floor)",
+        zorder=3,
+    )
+    ax.set_xticks(x, [f"{g:.3f}" for g in summary["ground_truths"]])
     ax.set_xlabel("ground-truth desk height (m)")
-    ax.set_ylabel("|estimation error| (mm)")
+    ax.set_ylabel("|error| on held-out rollouts (mm)")
     ax.set_title("Fig 4(b): desk height estimation")
     ax.legend(fontsize=7)
     fig.tight_layout()

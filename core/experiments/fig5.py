@@ -1,100 +1,152 @@
 """Fig 5: SI's estimation error over preference steps, desk height and cube mass.
 
-For each task and wrong-preference level ε ∈ {0, 0.25, 0.5, 0.75, 1}, several
-sessions with a true φ drawn from Φ: the session's slices come from one
-rollout of the controller believing the prior (the middle of Φ); then Alg 2
-runs `steps` preference steps with a `ScriptedPreferenceTeacher(ε)` and we
-record |SI estimate - φ| after every step (step 0 = pretrained SI). Every
-level sees the same sessions (true φ, slices, clip seeds) so the curves differ
-only by the teacher.
+For each task and wrong-preference level w ∈ {0, 0.25, 0.5, 0.75, 1}, several sessions
+with a true φ drawn from the continuous range Φ covers: the session's own slices come
+from one rollout of the controller believing the prior (the middle of Φ) and two more
+rollouts of the same world (fresh seeds) are held out; then Alg 2 runs `steps`
+preference steps and we record SI's error after every step (step 0 = pretrained SI) on
+the held-out rollouts (`mean_error`, the headline), on the own slices (`own_mean_error`)
+and as the distribution's mode (`mode_mean_error`). `floor` is the mean
+nearest-candidate error. Every level sees the same sessions (true φ, slices, seeds), so
+the curves differ only by the teacher: the paper's faked human by default ("perfect",
+the closest candidate, answering the opposite with probability w), or the
+visible-outcome teacher ("visible", which judges the clips, mistake rate w).
 
-Outputs: fig5.csv (task, wrong, session, step, error), fig5a..d.png as in the
-paper ((a) desk height with perfect preferences, (b) desk height at all levels,
+Outputs: fig5.csv (task, wrong, session, step, error, own error), fig5a..d.png as in
+the paper ((a) desk height with perfect preferences, (b) desk height at all levels,
 (c)/(d) the same for cube mass) and summary.json.
 """
 
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from core.experiments.sysid_common import experiment_models, pyplot, write_csv, write_summary
-from core.humans.preference import ScriptedPreferenceTeacher
-from core.pretrain_cli import prior_phi
+from core.experiments.sysid_common import (
+    draw_truths,
+    experiment_models,
+    make_world,
+    nearest_candidate_error,
+    pyplot,
+    score,
+    write_csv,
+    write_summary,
+)
+from core.humans.base import PreferenceTeacher
+from core.humans.preference import ClosestCandidateTeacher, ScriptedPreferenceTeacher
 from core.sysid.finetune import FinetuneConfig, PreferenceSession
-from core.sysid.slices import rollout_slices
 from core.tasks import make_env
 
 WRONG_LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
 TASK_LABEL = {"wipe": ("desk height", "m"), "push": ("cube mass", "kg")}
+TEACHERS: dict[str, Callable[[float], PreferenceTeacher]] = {
+    "perfect": ClosestCandidateTeacher,
+    "visible": ScriptedPreferenceTeacher,
+}
+"""Teacher families: level w is the wrong rate of the faked human or the mistake rate of
+the visible-outcome teacher."""
 
 
 def session_errors(
-    task: str, quick: bool, seed: int, steps: int, sessions: int, cfg: FinetuneConfig
-) -> tuple[dict[str, np.ndarray], str]:
-    """{level: (sessions, steps + 1) absolute errors} for one task."""
+    task: str,
+    quick: bool,
+    seed: int,
+    steps: int,
+    sessions: int,
+    cfg: FinetuneConfig,
+    family: str = "perfect",
+) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
+    """{level: {"heldout"|"own"|"mode": (sessions, steps + 1) errors}} and the setup."""
     models = experiment_models(task, quick, seed)
     c = models.candidates
     env = make_env(task)
-    rng = np.random.default_rng(seed + 7)
-    # Spread true φ over Φ: every candidate in turn, then repeat with new seeds.
-    phis = [float(c.values[i % len(c)]) for i in rng.permutation(max(sessions, len(c)))[:sessions]]
-    setups = []
-    for phi in phis:
-        s = rollout_slices(env, models.controller, phi, prior_phi(c), int(rng.integers(2**31)))
-        setups.append((phi, s, int(rng.integers(2**31))))
-    out: dict[str, np.ndarray] = {}
+    truth_seed = seed + 7
+    phis = draw_truths(c, sessions, np.random.default_rng(truth_seed))
+    rng = np.random.default_rng(seed + 8)
+    worlds = [make_world(env, models, phi, rng) for phi in phis]
+    out: dict[str, dict[str, np.ndarray]] = {}
     for wrong in WRONG_LEVELS:
-        teacher = ScriptedPreferenceTeacher(wrong)
-        errs = np.zeros((sessions, steps + 1))
-        for j, (phi, slices, sseed) in enumerate(setups):
+        teacher: PreferenceTeacher = TEACHERS[family](wrong)
+        errs = {k: np.zeros((sessions, steps + 1)) for k in ("heldout", "own", "mode")}
+        for j, world in enumerate(worlds):
             session = PreferenceSession(
-                copy.deepcopy(models.si), c, env, models.controller, phi, slices, cfg
+                copy.deepcopy(models.si), c, env, models.controller, world.phi, world.slices, cfg
             )
-            srng = np.random.default_rng(sseed)
-            errs[j, 0] = abs(session.estimate() - phi)
-            for k in range(steps):
-                errs[j, k + 1] = abs(session.step(teacher, srng).estimate - phi)
+            srng = np.random.default_rng(world.session_seed)
+            for k in range(steps + 1):
+                if k:
+                    session.step(teacher, srng)
+                sc = score(session.model, c, world)
+                errs["heldout"][j, k], errs["own"][j, k], errs["mode"][j, k] = (
+                    sc.heldout,
+                    sc.own,
+                    sc.heldout_mode,
+                )
         out[str(wrong)] = errs
     env.close()
-    return out, models.source
+    setup = {
+        "truths": [round(p, 6) for p in phis],
+        "truth_seed": truth_seed,
+        "world_rng_seed": seed + 8,
+        "session_seeds": [w.session_seed for w in worlds],
+        "floor": float(np.mean([nearest_candidate_error(c, p) for p in phis])),
+        "models": models.source,
+    }
+    return out, setup
 
 
-def run(out: Path, quick: bool, seed: int) -> dict[str, Any]:
+def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
-    steps, sessions = (12, 4) if quick else (30, 20)
+    family = teacher or "perfect"
+    if family not in TEACHERS:
+        raise ValueError(f"fig5 teacher must be one of {sorted(TEACHERS)}, got {family!r}")
+    steps, sessions = (12, 6) if quick else (30, 40)
     cfg = FinetuneConfig(sampling="belief")
     summary: dict[str, Any] = {"steps": list(range(steps + 1))}
     rows: list[list[Any]] = []
-    sources = {}
+    setups = {}
     for task in ("wipe", "push"):
-        errs, sources[task] = session_errors(task, quick, seed, steps, sessions, cfg)
+        errs, setups[task] = session_errors(task, quick, seed, steps, sessions, cfg, family)
         summary[task] = {
             level: {
-                "mean_error": e.mean(axis=0).round(6).tolist(),
-                "std_error": e.std(axis=0).round(6).tolist(),
+                "mean_error": e["heldout"].mean(axis=0).round(6).tolist(),
+                "std_error": e["heldout"].std(axis=0).round(6).tolist(),
+                "own_mean_error": e["own"].mean(axis=0).round(6).tolist(),
+                "mode_mean_error": e["mode"].mean(axis=0).round(6).tolist(),
+                "worst_change": round(float((e["heldout"][:, -1] - e["heldout"][:, 0]).max()), 6),
+                "sessions_worse": int((e["heldout"][:, -1] > e["heldout"][:, 0]).sum()),
             }
             for level, e in errs.items()
         }
+        summary[task]["floor"] = round(setups[task]["floor"], 6)
         for level, e in errs.items():
-            for j in range(e.shape[0]):
-                rows += [[task, level, j, k, float(e[j, k])] for k in range(e.shape[1])]
+            for j in range(e["heldout"].shape[0]):
+                rows += [
+                    [task, level, j, k, float(e["heldout"][j, k]), float(e["own"][j, k])]
+                    for k in range(steps + 1)
+                ]
     summary["config"] = {
         "quick": quick,
         "seed": seed,
+        "teacher": family,
         "sessions": sessions,
         "num_shown": cfg.num_shown,
         "p": cfg.p,
         "lr": cfg.lr,
         "max_grad_norm": cfg.max_grad_norm,
         "loss": cfg.loss,
+        "over_shown": cfg.over_shown,
         "sampling": cfg.sampling,
-        "models": sources,
+        "heldout": "2 fresh rollouts of each session's world; mean_error is held-out",
+        "setups": setups,
     }
-    write_csv(out / "fig5.csv", ["task", "wrong", "session", "step", "abs_error"], rows)
+    write_csv(
+        out / "fig5.csv", ["task", "wrong", "session", "step", "abs_error", "own_abs_error"], rows
+    )
     _plot(out, summary)
     write_summary(out, summary)
     return summary
@@ -110,13 +162,14 @@ def _plot(out: Path, summary: dict[str, Any]) -> None:
             (levels_name, [str(w) for w in WRONG_LEVELS]),
         ):
             fig, ax = plt.subplots(figsize=(5, 3.5))
+            ax.axhline(summary[task]["floor"], color="k", ls=":", lw=1, label="floor")
             for level in levels:
                 m = np.array(summary[task][level]["mean_error"])
                 s = np.array(summary[task][level]["std_error"])
                 ax.plot(steps, m, label=f"wrong {float(level):.2f}")
                 ax.fill_between(steps, m - s, m + s, alpha=0.15)
             ax.set_xlabel("preference steps")
-            ax.set_ylabel(f"|error| of {label} ({units})")
+            ax.set_ylabel(f"held-out |error| of {label} ({units})")
             ax.set_title(f"Fig 5({name}): {label}")
             ax.legend(fontsize=7)
             fig.tight_layout()

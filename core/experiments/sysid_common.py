@@ -17,15 +17,17 @@ from typing import Any
 import numpy as np
 import torch
 
+from core.envs import TaskEnv
 from core.policy.controller import ExpertController, LowLevelController
 from core.policy.learned import load_controller
+from core.pretrain_cli import prior_phi
 from core.sysid.checkpoints import load_osi, load_si
 from core.sysid.models import OSIModel, SIModel
-from core.sysid.slices import collect_si_dataset, slice_dim
+from core.sysid.slices import candidate_targets, collect_si_dataset, rollout_slices, slice_dim
 from core.sysid.training import PretrainConfig, pretrain_osi, pretrain_si
 from core.tasks import candidates_for
 from core.tasks.candidates import CandidateSet
-from core.types import Task, check_task
+from core.types import FloatArray, Task, check_task
 
 
 @dataclass
@@ -62,12 +64,69 @@ def experiment_models(
         )
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    x, y = collect_si_dataset(t, ExpertController(), c, QUICK_EPISODES[t], rng, stride=3)
+    x, phi = collect_si_dataset(t, ExpertController(), c, QUICK_EPISODES[t], rng, stride=3)
     cfg = PretrainConfig(epochs=15, batch_size=256, seed=seed)
     si, osi = SIModel(slice_dim(t), len(c)), OSIModel(slice_dim(t))
-    pretrain_si(si, x, y, cfg)
-    pretrain_osi(osi, x, c.values[y], cfg)
+    pretrain_si(si, x, candidate_targets(c, phi), cfg)
+    pretrain_osi(osi, x, phi, cfg)
     return SysidModels(t, c, ExpertController(), si, osi, "quick: trained on the fly, expert clips")
+
+
+HELDOUT_ROLLOUTS = 2
+"""Fresh rollouts of a session's world (new seeds) that the fine-tuned SI is scored on."""
+
+
+def draw_truths(candidates: CandidateSet, n: int, rng: np.random.Generator) -> list[float]:
+    """n true φ drawn uniformly from the continuous range Φ covers (not from Φ itself)."""
+    lo, hi = float(candidates.values[0]), float(candidates.values[-1])
+    return [float(v) for v in rng.uniform(lo, hi, n)]
+
+
+def nearest_candidate_error(candidates: CandidateSet, phi: float) -> float:
+    """|φ - nearest candidate|: the floor of any estimate that picks one candidate."""
+    return float(np.min(np.abs(candidates.values - phi)))
+
+
+@dataclass
+class SessionWorld:
+    """One session's world: true φ, SI's own slices and held-out slices (other seeds)."""
+
+    phi: float
+    slices: FloatArray
+    heldout: FloatArray
+    session_seed: int
+    rollout_seeds: list[int]
+
+
+def make_world(
+    env: TaskEnv, models: SysidModels, phi: float, rng: np.random.Generator
+) -> SessionWorld:
+    """Roll out the controller believing the prior in the world φ: once for the session's
+    own slices, `HELDOUT_ROLLOUTS` times more (fresh seeds) for held-out scoring."""
+    prior = prior_phi(models.candidates)
+    seeds = [int(rng.integers(2**31)) for _ in range(1 + HELDOUT_ROLLOUTS)]
+    runs = [rollout_slices(env, models.controller, phi, prior, s) for s in seeds]
+    return SessionWorld(phi, runs[0], np.concatenate(runs[1:]), int(rng.integers(2**31)), seeds)
+
+
+@dataclass
+class Scores:
+    """Absolute errors of one SI state in one world."""
+
+    own: float
+    """Mean of the distribution, on the session's own slices."""
+    heldout: float
+    """Mean of the distribution, on held-out rollouts of the same world (the headline)."""
+    heldout_mode: float
+    """Mode of the distribution, on the held-out rollouts."""
+
+
+def score(si: SIModel, c: CandidateSet, world: SessionWorld) -> Scores:
+    return Scores(
+        abs(si.estimate(world.slices, c) - world.phi),
+        abs(si.estimate(world.heldout, c) - world.phi),
+        abs(si.mode(world.heldout, c) - world.phi),
+    )
 
 
 def write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:

@@ -23,7 +23,9 @@ class ClipOutcome:
 
     Wipe clips are judged by `contact_in_band_fraction`, the fraction of time the
     sponge touches the desk with a force in [1 N, 60 N]; push clips by
-    `final_distance`, the final cube-to-target distance in metres. `frame_scores`
+    `final_distance`, the final cube-to-target distance in metres (measured from the
+    point a true-mass push stops at when `final_overshoot` and `expected_overshoot`
+    are given). `frame_scores`
     optionally splits the score over frames (e.g. in-band indicator / T), which
     lets a myopic teacher (B-Pref γ < 1) weight the end of the clip more.
 
@@ -42,6 +44,13 @@ class ClipOutcome:
     final_distance: float | None = None
     frame_scores: tuple[float, ...] | None = None
     force_deviation: float | None = None
+    final_overshoot: float | None = None
+    """Push (optional): the cube's final offset along the push line past the target (m,
+    negative: stopped short), what a viewer sees of an over- or under-push."""
+    expected_overshoot: float | None = None
+    """Push (optional): where a push with the true mass stops on average (m, see
+    `core.tasks.push.PUSH_EXPECTED_OVERSHOOT`); with `final_overshoot` the score is the
+    distance from that point instead of from the target."""
 
     def __post_init__(self) -> None:
         _CHECKS[check_task(self.task)](self)
@@ -69,6 +78,8 @@ class ClipOutcome:
             "final_distance": self.final_distance,
             "frame_scores": list(self.frame_scores) if self.frame_scores is not None else None,
             "force_deviation": self.force_deviation,
+            "final_overshoot": self.final_overshoot,
+            "expected_overshoot": self.expected_overshoot,
         }
 
     @classmethod
@@ -81,6 +92,8 @@ class ClipOutcome:
             final_distance=d.get("final_distance"),
             frame_scores=tuple(fs) if fs is not None else None,
             force_deviation=d.get("force_deviation"),
+            final_overshoot=d.get("final_overshoot"),
+            expected_overshoot=d.get("expected_overshoot"),
         )
 
 
@@ -96,6 +109,10 @@ def _check_push(o: ClipOutcome) -> None:
         raise ValueError(f"push clip needs a finite final_distance >= 0 m, got {d}")
     if o.force_deviation is not None:
         raise ValueError(f"force_deviation is for wipe clips, got {o.force_deviation} on push")
+    for name in ("final_overshoot", "expected_overshoot"):
+        v = getattr(o, name)
+        if v is not None and not math.isfinite(v):
+            raise ValueError(f"{name} must be finite, got {v}")
 
 
 def _wipe_score(o: ClipOutcome) -> float:
@@ -106,7 +123,12 @@ def _wipe_score(o: ClipOutcome) -> float:
 
 def _push_score(o: ClipOutcome) -> float:
     assert o.final_distance is not None
-    return -float(o.final_distance)
+    d = float(o.final_distance)
+    if o.final_overshoot is None or o.expected_overshoot is None:
+        return -d
+    along = float(o.final_overshoot)
+    lateral_sq = max(0.0, d * d - along * along)
+    return -math.sqrt(lateral_sq + (along - float(o.expected_overshoot)) ** 2)
 
 
 _CHECKS: dict[Task, Callable[[ClipOutcome], None]] = {"wipe": _check_wipe, "push": _check_push}

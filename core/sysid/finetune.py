@@ -34,6 +34,7 @@ from core.tasks.candidates import CandidateSet
 from core.types import FloatArray
 
 Sampling = Literal["uniform", "belief"]
+Trainable = Literal["all", "head"]
 
 
 @dataclass(frozen=True)
@@ -44,8 +45,12 @@ class FinetuneConfig:
     """N, clips per query: 2 uses Eq 2, more uses Eq 3."""
     p: float = 0.25
     """Encourage percentage of Eq 2/3 (paper §5.3)."""
-    lr: float = 0.05
-    """SGD step size of one preference update (plain SGD: no optimiser state to store)."""
+    lr: float = 0.1
+    """SGD step size of one preference update (plain SGD: no optimiser state to store).
+    Tuned on seed 1 (20 sessions a task, perfect teacher, held-out error after 30
+    steps over before): lr 0.02 / 0.05 / 0.1 / 0.2 gave cube mass 0.79 / 0.63 / 0.58 /
+    0.59 and desk height 0.77 / 0.58 / 0.48 / -; moving only the output layer ('head')
+    0.98 (lr 0.05) and 0.91 (lr 0.2) on cube mass."""
     loss: FinetuneLoss = "soft"
     """'soft' (Eq 2/3) or 'ce' (the standard cross-entropy ablation)."""
     max_grad_norm: float | None = 1.0
@@ -63,6 +68,9 @@ class FinetuneConfig:
     kept 0.9 at ~0.41 while the unshown truth drained to 0.01 and the estimate moved
     away. Conditioned on the pair, the same loss moves log D(φ_pref) up and
     log D(φ_rej) down by p each (per unit step), and nothing else."""
+    trainable: Trainable = "all"
+    """Which of SI's weights a preference moves: 'all', or only the output layer
+    ('head'), whose change shifts the belief alike on every slice of the world."""
     sampling: Sampling = "uniform"
     """'uniform': φ_i drawn uniformly from Φ (Alg 2); 'belief': from the current SI belief."""
     clip_ticks: int | None = None
@@ -80,15 +88,21 @@ class FinetuneConfig:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {self.max_grad_norm}")
         if self.loss not in ("soft", "ce"):
             raise ValueError(f"loss must be 'soft' or 'ce', got {self.loss!r}")
+        if self.trainable not in ("all", "head"):
+            raise ValueError(f"trainable must be 'all' or 'head', got {self.trainable!r}")
         if self.sampling not in ("uniform", "belief"):
             raise ValueError(f"sampling must be 'uniform' or 'belief', got {self.sampling!r}")
         if self.clip_ticks is not None and self.clip_ticks < 1:
             raise ValueError(f"clip_ticks must be >= 1 or None, got {self.clip_ticks}")
 
 
-def finetune_optimizer(model: SIModel, lr: float) -> torch.optim.Optimizer:
-    """Plain SGD over SI's weights: stateless, so a server can rebuild it per answer."""
-    return torch.optim.SGD(model.parameters(), lr=lr)
+def finetune_optimizer(
+    model: SIModel, lr: float, trainable: Trainable = "all"
+) -> torch.optim.Optimizer:
+    """Plain SGD over SI's weights (or only its output layer): stateless, so a server can
+    rebuild it per answer."""
+    params = model.head.parameters() if trainable == "head" else model.parameters()
+    return torch.optim.SGD(params, lr=lr)
 
 
 def apply_preference(
@@ -99,7 +113,7 @@ def apply_preference(
     *,
     loss: FinetuneLoss = "soft",
     p: float = 0.25,
-    lr: float = 0.05,
+    lr: float = 0.1,
     optimizer: torch.optim.Optimizer | None = None,
     max_grad_norm: float | None = None,
     over_shown: bool = True,
@@ -207,7 +221,7 @@ class PreferenceSession:
                 f"cannot show {self.cfg.num_shown} distinct candidates out of "
                 f"{len(self.candidates)}"
             )
-        self._optimizer = finetune_optimizer(self.model, self.cfg.lr)
+        self._optimizer = finetune_optimizer(self.model, self.cfg.lr, self.cfg.trainable)
 
     def estimate(self) -> float:
         """SI's current point estimate of φ from the session's slices."""

@@ -21,6 +21,13 @@ PUSH_REST_TOOL_STEP = 2.5e-4
 """... the tool moving less than this per tick (m, 5 mm/s)..."""
 PUSH_REST_CUBE_STEP = 1e-4
 """... and the cube less than this per tick (m, 2 mm/s)."""
+PUSH_EXPECTED_OVERSHOOT = 0.0024
+"""Where a push with the *true* mass stops, along the push line past the target (m):
+π_actual's true-mass clips overshoot by 2.4 mm on average (truths 0.15..0.95 kg, clip
+seeds 500..507: -0.8 to 6.2 mm). The visible-outcome score measures the cube's final
+offset from this point, not from the target: scored by the plain distance, the
+slightly short pushes of a too-light belief won and the teacher preferred masses
+0.042 kg too light on average."""
 
 
 def contact_force(scene: Scene) -> float:
@@ -36,8 +43,12 @@ class PushClipMeter:
     """
 
     def __init__(self, env: TaskEnv) -> None:
+        if not isinstance(env, PushEnv):
+            raise TypeError(f"a push clip needs a PushEnv, got {type(env).__name__}")
+        self.target = env.target.copy()
         self.per_tick: list[float] = []
         self.distance = float("nan")
+        self.overshoot = 0.0
         self.still = 0
         self.cube_start: np.ndarray | None = None
         self.tool_prev: np.ndarray | None = None
@@ -49,6 +60,10 @@ class PushClipMeter:
         tool, cube = env.scene.tool_pos.copy(), env.scene.cube_pos.copy()
         if self.cube_start is None:
             self.cube_start = cube
+        line = self.target - self.cube_start[:2]
+        norm = float(np.linalg.norm(line))
+        if norm > 1e-9:
+            self.overshoot = float((cube[:2] - self.target) @ (line / norm))
         if self.tool_prev is not None and self.cube_prev is not None:
             resting = (
                 float(np.linalg.norm(tool - self.tool_prev)) < PUSH_REST_TOOL_STEP
@@ -62,7 +77,13 @@ class PushClipMeter:
     def outcome(self) -> ClipOutcome:
         if not self.per_tick:
             raise ValueError("a clip outcome needs at least one tick")
-        return ClipOutcome("push", final_distance=self.distance, frame_scores=tuple(self.per_tick))
+        return ClipOutcome(
+            "push",
+            final_distance=self.distance,
+            frame_scores=tuple(self.per_tick),
+            final_overshoot=self.overshoot,
+            expected_overshoot=PUSH_EXPECTED_OVERSHOOT,
+        )
 
 
 # Push has no nominal press: the force bar shows the pushing force alone.

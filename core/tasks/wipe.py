@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from core.envs import WipeEnv
+from core.envs import CONTACT_MIN_FORCE, WipeEnv
 from core.humans.outcomes import ClipOutcome
 from core.sim.params import check_desk_height
 from core.sim.scene import Scene
@@ -18,10 +18,19 @@ the highest desk and descend at most 0.10 m/s, so a low desk takes up to ~1.3 s 
 reach; 3 s leaves at least 1.7 s of wiping."""
 
 
+WIPE_NOMINAL_FORCE = 8.3
+"""The force bar's "nominal press" mark (N): the median in-contact force of clips run
+with the *true* desk height (π_actual, truths 0.777 / 0.803 / 0.846 m, clip seeds
+500..503: 8.2-8.3 N). K_z · press depth = 10 N is the steady state of a long press,
+but a clip's press is still building after first contact, so a mark at 10 N made the
+clips of a too-low belief (pressing harder) look better than the truth's: the
+visible-outcome teacher preferred candidates ~4 mm too low."""
+
+
 def nominal_press_force(env: TaskEnv) -> float | None:
-    """The expert's intended press, K_z · press depth (N): what the force bar marks."""
+    """The force bar's nominal mark (N), or None for a stack that is rigid in z."""
     k = float(env.stack.config.admittance.stiffness[2])
-    return k * env.expert.press_depth if math.isfinite(k) else None
+    return WIPE_NOMINAL_FORCE if math.isfinite(k) else None
 
 
 def normal_force(scene: Scene) -> float:
@@ -30,7 +39,8 @@ def normal_force(scene: Scene) -> float:
 
 
 class WipeClipMeter:
-    """In-band fraction and press-force deviation, averaged over the clip's ticks."""
+    """In-band fraction over the clip's ticks; press-force deviation over its ticks in
+    contact (what the force bar shows while the sponge presses; 1 with no contact)."""
 
     def __init__(self, env: TaskEnv) -> None:
         nominal = nominal_press_force(env)
@@ -39,11 +49,15 @@ class WipeClipMeter:
         self.nominal = nominal
         self.in_band = 0.0
         self.deviation = 0.0
+        self.contact_ticks = 0
         self.per_tick: list[float] = []
 
     def tick(self, env: TaskEnv, info: Info) -> bool:
         self.in_band += float(info["in_band_fraction"])
-        self.deviation += abs(float(info["contact_force"]) - self.nominal) / self.nominal
+        force = float(info["contact_force"])
+        if force >= CONTACT_MIN_FORCE:
+            self.deviation += abs(force - self.nominal) / self.nominal
+            self.contact_ticks += 1
         self.per_tick.append(float(info["in_band_fraction"]))
         return False
 
@@ -54,7 +68,7 @@ class WipeClipMeter:
         return ClipOutcome(
             "wipe",
             contact_in_band_fraction=min(1.0, self.in_band / n),
-            force_deviation=self.deviation / n,
+            force_deviation=self.deviation / self.contact_ticks if self.contact_ticks else 1.0,
             frame_scores=tuple(f / n for f in self.per_tick),
         )
 

@@ -106,7 +106,12 @@ def test_push_clips_report_the_cube_distance(renderer: ClipRenderer, push_env: P
         assert o.task == "push" and o.final_distance is not None and o.force_deviation is None
         assert o.contact_in_band_fraction is None
         assert o.frame_scores is not None and len(o.frame_scores) == run.ticks == 8
-        assert o.frame_scores[-1] == -o.final_distance and o.score == -o.final_distance
+        assert o.frame_scores[-1] == -o.final_distance
+        # Scored from where a true-mass push stops (2.4 mm past the target on the line).
+        assert o.final_overshoot is not None and o.expected_overshoot == 0.0024
+        lateral_sq = o.final_distance**2 - o.final_overshoot**2
+        expected = -((max(lateral_sq, 0.0) + (o.final_overshoot - 0.0024) ** 2) ** 0.5)
+        assert o.score == pytest.approx(expected)
         assert clip.n_frames == run.ticks + 1
 
 

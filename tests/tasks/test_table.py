@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from core.envs import PushEnv, WipeEnv
-from core.humans.outcomes import ClipOutcome
 from core.tasks import TASKS, candidates_for, make_env, phi_range, task_spec
 from core.tasks.push import PUSH_REST_TICKS, PushClipMeter
 from core.tasks.wipe import WipeClipMeter, nominal_press_force
@@ -42,21 +41,24 @@ def test_phi_checks_are_the_scene_ranges() -> None:
         task_spec("push").check_phi(0.0)
 
 
-def test_wipe_meter_averages_band_and_press_over_ticks() -> None:
+def test_wipe_meter_averages_band_over_ticks_and_press_over_contact() -> None:
     env = make_env("wipe")
     nominal = nominal_press_force(env)
-    assert nominal == pytest.approx(500.0 * 0.02)  # K_z = 500 N/m times the 2 cm press
+    assert nominal == pytest.approx(8.3)  # the calibrated mark (core/tasks/wipe.py)
     meter = WipeClipMeter(env)
-    # Two ticks: fully in band pressing the nominal 10 N, then half in band at 15 N.
-    assert not meter.tick(env, {"in_band_fraction": 1.0, "contact_force": 10.0})
-    assert not meter.tick(env, {"in_band_fraction": 0.5, "contact_force": 15.0})
+    # Three ticks: descending (no contact), fully in band at the nominal force, then half
+    # in band at 1.5 x nominal. The press deviation is read over the two contact ticks.
+    assert not meter.tick(env, {"in_band_fraction": 0.0, "contact_force": 0.0})
+    assert not meter.tick(env, {"in_band_fraction": 1.0, "contact_force": nominal})
+    assert not meter.tick(env, {"in_band_fraction": 0.5, "contact_force": 1.5 * nominal})
     o = meter.outcome()
-    assert o == ClipOutcome(
-        "wipe",
-        contact_in_band_fraction=0.75,
-        force_deviation=(0.0 + 0.5) / 2,  # |15 - 10| / 10 on the second tick
-        frame_scores=(0.5, 0.25),
-    )
+    assert o.contact_in_band_fraction == pytest.approx(0.5)
+    assert o.force_deviation == pytest.approx((0.0 + 0.5) / 2)
+    assert o.frame_scores == pytest.approx((0.0, 1 / 3, 1 / 6))
+    # A clip that never touches the desk reads as fully off the mark.
+    idle = WipeClipMeter(env)
+    idle.tick(env, {"in_band_fraction": 0.0, "contact_force": 0.0})
+    assert idle.outcome().force_deviation == 1.0
 
 
 def test_push_meter_ends_once_the_pushed_cube_and_the_tool_rest() -> None:
