@@ -16,7 +16,8 @@ from server.db import make_engine, make_session_factory
 from server.deps import reject_undeclared_query
 from server.middleware import BodyLimit, SecurityHeaders
 from server.routes import clips, health, pages, participant, research, studies
-from server.schemas import ErrorPublic
+from server.routes.params import check_path_params
+from server.schemas import ErrorPublic, error_reason
 from server.settings import Settings, get_settings
 
 VERSION = "0.1.0"
@@ -56,7 +57,7 @@ def create_app(
         reasons: list[dict[str, Any]] = []
         for e in exc.errors():  # FastAPI's documented ValidationError shape, nothing more
             loc = [p if isinstance(p, int) else str(p) for p in e.get("loc", ())]
-            reasons.append({"loc": loc, "msg": str(e.get("msg")), "type": str(e.get("type"))})
+            reasons.append({"loc": loc, "msg": error_reason(e), "type": str(e.get("type"))})
         return JSONResponse({"detail": reasons}, status_code=422)
 
     @app.exception_handler(IntegrityError)
@@ -68,7 +69,10 @@ def create_app(
             status_code=409,
         )
 
-    api = APIRouter(prefix="/api/v1", dependencies=[Depends(reject_undeclared_query)])
+    api = APIRouter(
+        prefix="/api/v1",
+        dependencies=[Depends(reject_undeclared_query), Depends(check_path_params)],
+    )
     api.include_router(studies.router)
     api.include_router(participant.router)
     api.include_router(research.router)

@@ -40,6 +40,13 @@ class UTCDateTime(TypeDecorator[datetime]):
     impl = DateTime(timezone=True)
     cache_ok = True
 
+    def process_bind_param(self, value: datetime | None, dialect: Any) -> datetime | None:
+        # SQLite keeps the wall time and drops the offset: store the UTC instant, so that a
+        # 12:00+02:00 reads back as 10:00+00:00, not 12:00+00:00.
+        if value is not None and value.tzinfo is not None:
+            return value.astimezone(UTC)
+        return value
+
     def process_result_value(self, value: datetime | None, dialect: Any) -> datetime | None:
         if value is not None and value.tzinfo is None:
             return value.replace(tzinfo=UTC)
@@ -180,11 +187,18 @@ class Clip(Base):
 
 
 class Answer(Base):
-    """One acknowledged answer; `id` is the client's answer id (idempotent retries)."""
+    """One acknowledged answer. `client_id` is the client's answer id (idempotent retries),
+    unique within its session only: two sessions may use the same one without either
+    learning of the other. `id`, the row's key (jobs and model versions name it), is the
+    client's id when no other session's answer holds it, otherwise a fresh random id."""
 
     __tablename__ = "answers"
+    __table_args__ = (
+        Index("ix_answers_session_client_id", "session_id", "client_id", unique=True),
+    )
 
     id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    client_id: Mapped[str] = mapped_column(String(64))
     query_id: Mapped[str] = mapped_column(ForeignKey("queries.id"), unique=True)
     session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id"), index=True)
     kind: Mapped[str] = mapped_column(String(16))

@@ -2,10 +2,22 @@
 
 from __future__ import annotations
 
-from datetime import datetime
+import unicodedata
+from collections.abc import Mapping, Sequence
+from datetime import UTC, datetime
 from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictInt,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
 
 from core.planner.abstract_env import AbstractEnvConfig
 from core.planner.coach import CoachConfig
@@ -21,8 +33,88 @@ PREFERENCE_KINDS: tuple[PreferenceKind, ...] = get_args(PreferenceKind)
 AnswerId = Annotated[str, Field(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
 
 
+# -- what a request may carry -------------------------------------------------------------
+# Text and numbers that one database stores and the other refuses (PostgreSQL takes no NUL
+# in a text column and no Infinity/NaN in a JSON one) are refused here, at the edge, with
+# a 422 naming the field, so both backends answer alike (docs/hardening.md, "Hostile input").
+
+
+def unstorable_char(value: str) -> tuple[int, str] | None:
+    """(position, character) of the first control character (C0, DEL, C1: Unicode
+    category Cc, NUL included) or lone surrogate (Cs: not encodable as UTF-8) in `value`."""
+    for i, ch in enumerate(value):
+        if unicodedata.category(ch) in ("Cc", "Cs"):
+            return i, ch
+    return None
+
+
+def _field(info: ValidationInfo) -> str:
+    return info.field_name or "the value"
+
+
+def _plain(value: str, info: ValidationInfo) -> str:
+    bad = unstorable_char(value)
+    if bad is not None:
+        raise PydanticCustomError(
+            "control_characters",
+            "{field} must not contain control characters (U+{code} at position {at})",
+            {"field": _field(info), "code": f"{ord(bad[1]):04X}", "at": bad[0]},
+        )
+    return value
+
+
+def _name(value: str, info: ValidationInfo) -> str:
+    value = _plain(value, info).strip()
+    if not value:
+        raise PydanticCustomError(
+            "blank_string", "{field} must not be empty or only whitespace", {"field": _field(info)}
+        )
+    return value
+
+
+Ident = Annotated[str, Field(min_length=1, max_length=64), AfterValidator(_plain)]
+"""An id a client sends back (a query's, a clip's): no control characters."""
+Name = Annotated[str, Field(min_length=1, max_length=200), AfterValidator(_name)]
+"""A name: no control characters, surrounding whitespace stripped, not blank."""
+
+
+def _utc(value: datetime, info: ValidationInfo) -> datetime:
+    """The same instant in UTC (a value without an offset is read as UTC)."""
+    if value.tzinfo is None:
+        return value.replace(tzinfo=UTC)
+    try:
+        return value.astimezone(UTC)
+    except OverflowError:  # e.g. 0001-01-01T00:00:00+14:00 is a time in 1 BC
+        raise PydanticCustomError(
+            "datetime_out_of_range", "{field} is out of range", {"field": _field(info)}
+        ) from None
+
+
+ClientTime = Annotated[datetime, AfterValidator(_utc)]
+"""A time read from the client's clock, normalised to UTC; the answer service checks it
+against the query's own times (participation.check_client_times)."""
+
+
+def _where(loc: Sequence[int | str]) -> str:
+    """`('body', 'candidates', 1)` -> 'candidates[1]'; `('body', 'true_phi', 'value')` ->
+    'true_phi.value': the field as a client wrote it."""
+    out = ""
+    parts = loc[1:] if len(loc) > 1 and loc[0] in ("body", "query", "path") else loc
+    for part in parts:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out or "the value"
+
+
+def error_reason(error: Mapping[str, Any]) -> str:
+    """The message of one validation error, naming the field where pydantic's does not."""
+    if error.get("type") == "finite_number":
+        return f"{_where(error.get('loc', ()))} must be a finite number"
+    return str(error.get("msg"))
+
+
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # Non-finite floats (NaN, Infinity, a literal such as 1e400) are refused in every body.
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 # -- studies ------------------------------------------------------------------------------
@@ -100,7 +192,7 @@ class StudyConfig(Strict):
 
 
 class StudyCreate(StudyConfig):
-    name: str = Field(min_length=1, max_length=200)
+    name: Name
 
 
 class StudyPublic(BaseModel):
@@ -125,7 +217,7 @@ class StudiesPublic(BaseModel):
 
 
 class JoinRequest(Strict):
-    external_id: str | None = Field(default=None, max_length=200)
+    external_id: Annotated[str, Field(max_length=200), AfterValidator(_plain)] | None = None
 
 
 class JoinPublic(BaseModel):
@@ -203,7 +295,7 @@ class NextQueryPublic(BaseModel):
 
 class PreferenceIn(Strict):
     kind: PreferenceKind
-    clip_id: str | None = Field(default=None, description="The chosen clip (kind='choice' only)")
+    clip_id: Ident | None = Field(default=None, description="The chosen clip (kind='choice' only)")
 
     @model_validator(mode="after")
     def _clip_iff_choice(self) -> PreferenceIn:
@@ -216,11 +308,15 @@ class PreferenceIn(Strict):
 
 class AnswerCreate(Strict):
     answer_id: AnswerId = Field(description="Client-generated id: a retry with it is idempotent")
-    query_id: str = Field(min_length=1, max_length=64)
+    query_id: Ident
     feedback: StrictInt | None = Field(default=None, description="COACH feedback f in {-1, 0, 1}")
     preference: PreferenceIn | None = None
-    shown_at: datetime | None = None
-    answered_at: datetime | None = None
+    shown_at: ClientTime | None = Field(
+        default=None, description="When the query was shown (client clock; stored in UTC)"
+    )
+    answered_at: ClientTime | None = Field(
+        default=None, description="When it was answered (client clock; stored in UTC)"
+    )
     playback_position_s: float | None = Field(default=None, ge=0, le=3600)
 
     @field_validator("feedback")

@@ -6,6 +6,7 @@ from fastapi import APIRouter, HTTPException, Request, status
 from fastapi.responses import FileResponse, Response
 
 from server.deps import SettingsDep
+from server.routes.params import shown
 from server.schemas import ErrorPublic
 from server.security import clip_path
 
@@ -26,7 +27,7 @@ def get_clip(name: str, request: Request, settings: SettingsDep) -> Response:
     sha, _, ext = name.partition(".")
     path = clip_path(settings.clip_root, sha) if ext == "mp4" else None
     if path is None or not path.is_file():
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no clip named {name!r}")
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no clip named {shown(name)}")
     etag = f'"{sha}"'
     headers = {"ETag": etag, "Cache-Control": "public, max-age=31536000, immutable"}
     if request.headers.get("if-none-match") == etag:

@@ -18,6 +18,7 @@ from server.deps import (
     run_unit,
 )
 from server.models import Study, StudySession
+from server.routes.params import shown
 from server.schemas import (
     AnswerCreate,
     AnswerPublic,
@@ -47,7 +48,7 @@ ERRORS: dict[int | str, dict[str, object]] = {
 def join(study_id: str, db: SessionDep, body: JoinRequest | None = None) -> JoinPublic:
     study = db.get(Study, study_id)
     if study is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {study_id!r} does not exist")
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")
     out = participation.join(db, study, body or JoinRequest())
     db.commit()
     return out
@@ -74,6 +75,7 @@ async def next_query(
         QueryParam(
             ge=0,
             le=MAX_WAIT_S,
+            allow_inf_nan=False,
             description="long-poll: hold the request up to this many seconds until the "
             "next query is ready (0: answer at once)",
         ),

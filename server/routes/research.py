@@ -9,6 +9,7 @@ from fastapi.responses import Response, StreamingResponse
 
 from server.deps import ResearcherDep, SessionDep
 from server.models import Query, StudySession
+from server.routes.params import shown
 from server.schemas import ErrorPublic, QueryTruthPublic, SessionPublic, SessionsPublic
 from server.services import plots, research, studies
 
@@ -22,7 +23,9 @@ ERRORS: dict[int | str, dict[str, object]] = {
 def _owned_session(db: SessionDep, researcher: ResearcherDep, session_id: str) -> StudySession:
     s = db.get(StudySession, session_id)
     if s is None or s.study.owner_id != researcher.id:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"session {session_id!r} does not exist")
+        raise HTTPException(
+            status.HTTP_404_NOT_FOUND, f"session {shown(session_id)} does not exist"
+        )
     return s
 
 
@@ -30,7 +33,7 @@ def _owned_session(db: SessionDep, researcher: ResearcherDep, session_id: str) -
 def list_sessions(study_id: str, db: SessionDep, researcher: ResearcherDep) -> SessionsPublic:
     study = studies.get_owned(db, researcher, study_id)
     if study is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {study_id!r} does not exist")
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")
     rows = research.sessions_of(db, study)
     return SessionsPublic(data=rows, count=len(rows))
 
@@ -52,7 +55,7 @@ def get_truth(
     s = _owned_session(db, researcher, session_id)
     q = db.get(Query, query_id)
     if q is None or q.session_id != s.id:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"query {query_id!r} is not in {s.id}")
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"query {shown(query_id)} is not in {s.id}")
     return research.query_truth(db, s, q)
 
 
@@ -92,7 +95,7 @@ def export(
 ) -> StreamingResponse:
     study = studies.get_owned(db, researcher, study_id)
     if study is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {study_id!r} does not exist")
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")
     db.commit()  # end this request's transaction: the stream reads in its own
     factory = request.app.state.session_factory
     if format == "csv":

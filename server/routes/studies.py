@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException, status
 
 from server.deps import ResearcherDep, SessionDep
+from server.routes.params import shown
 from server.schemas import ErrorPublic, StudiesPublic, StudyCreate, StudyPublic
 from server.services import studies
 
@@ -37,5 +38,5 @@ def list_studies(db: SessionDep, researcher: ResearcherDep) -> StudiesPublic:
 def get_study(study_id: str, db: SessionDep, researcher: ResearcherDep) -> StudyPublic:
     study = studies.get_owned(db, researcher, study_id)
     if study is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {study_id!r} does not exist")
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")
     return studies.to_public(db, study)

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import secrets
 from dataclasses import dataclass
+from datetime import datetime, timedelta
 from typing import Any
 
 import numpy as np
-from sqlalchemy import func, insert, or_, select, update
+from sqlalchemy import and_, func, insert, or_, select, update
 from sqlalchemy.orm import Session, lazyload
 
 from server.models import Answer, ModelVersion, Participant, Query, Study, StudySession, utcnow
@@ -30,7 +31,7 @@ from server.schemas import (
     ProgressPublic,
     QueryPublic,
 )
-from server.security import hash_token, new_token
+from server.security import hash_token, new_id, new_token
 from server.services import jobs
 from server.services.job_keys import JobKey
 from server.services.streams import kinds
@@ -219,7 +220,7 @@ def _answer_public(
     a: Answer, session: StudySession, replayed: bool, version_before: int | None
 ) -> AnswerPublic:
     return AnswerPublic(
-        answer_id=a.id,
+        answer_id=a.client_id,
         query_id=a.query_id,
         session_id=a.session_id,
         kind=AnswerKind(a.kind),
@@ -231,6 +232,27 @@ def _answer_public(
         replayed=replayed,
         progress=progress(session),
     )
+
+
+CLIENT_CLOCK_SKEW = timedelta(minutes=10)
+"""How far a client's clock may be off: its shown_at/answered_at must lie between the
+query's creation and now, each widened by this much."""
+
+
+def check_client_times(q: Query, body: AnswerCreate, now: datetime) -> None:
+    """Refuse client times (already in UTC, schemas.ClientTime) that cannot be this
+    query's: before it was created or after now, give or take CLIENT_CLOCK_SKEW."""
+    lo, hi = q.created_at - CLIENT_CLOCK_SKEW, now + CLIENT_CLOCK_SKEW
+    for name, t in (("shown_at", body.shown_at), ("answered_at", body.answered_at)):
+        if t is not None and not lo <= t <= hi:
+            raise AnswerRejected(
+                422,
+                f"{name} {t.isoformat()} is outside this query's time window "
+                f"({lo.isoformat()} to {hi.isoformat()}: from its creation to now, give or "
+                f"take {CLIENT_CLOCK_SKEW.seconds // 60} min); check the device clock",
+            )
+    if body.shown_at and body.answered_at and body.answered_at < body.shown_at:
+        raise AnswerRejected(422, "answered_at is before shown_at")
 
 
 def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPublic:
@@ -255,13 +277,25 @@ def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPubl
     if q.session_id != session.id:
         raise AnswerRejected(403, f"query {q.id} belongs to another session, not to yours")
     parsed = _parse(q, body)
+    # Answer ids are scoped to their session: another session's answer with this id is
+    # no clash (nor a way to learn which ids others used); it only means the row key
+    # (Answer.id) cannot be the client's id, so the row gets a fresh one.
     clashes = db.scalars(
-        select(Answer).where(or_(Answer.query_id == q.id, Answer.id == body.answer_id))
+        select(Answer).where(
+            or_(
+                Answer.query_id == q.id,
+                and_(Answer.session_id == session.id, Answer.client_id == body.answer_id),
+                Answer.id == body.answer_id,
+            )
+        )
     ).all()
     existing = next((x for x in clashes if x.query_id == q.id), None)
-    same_id = next((x for x in clashes if x.id == body.answer_id), None)
+    same_id = next(
+        (x for x in clashes if x.session_id == session.id and x.client_id == body.answer_id),
+        None,
+    )
     if existing is not None:
-        if existing.id == body.answer_id and (
+        if existing.client_id == body.answer_id and (
             (existing.kind, existing.feedback, existing.choice)
             == (parsed.kind, parsed.feedback, parsed.choice)
         ):
@@ -271,19 +305,24 @@ def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPubl
             return _answer_public(existing, session, True, version_before)
         raise AnswerRejected(
             409,
-            f"query {q.id} was already answered (answer {existing.id}); a query takes one answer",
+            f"query {q.id} was already answered (answer {existing.client_id}); a query takes one "
+            "answer",
         )
     if same_id is not None:
-        # Name the other query only to its own session: answer ids are not a way in.
-        where = f" for query {same_id.query_id}" if same_id.session_id == session.id else ""
         raise AnswerRejected(
-            409, f"answer id {body.answer_id!r} was already used{where}; send a fresh id"
+            409,
+            f"answer id {body.answer_id!r} was already used for query {same_id.query_id}; "
+            "send a fresh id",
         )
     if q.status != QueryStatus.READY or q.served_at is None:
         raise AnswerRejected(409, f"query {q.id} is not open for answers (status {q.status})")
     now = utcnow()
+    check_client_times(q, body, now)
+    key_taken = any(x.id == body.answer_id for x in clashes)
+    row_id = new_id() if key_taken else body.answer_id
     fields: dict[str, Any] = {
-        "id": body.answer_id,
+        "id": row_id,
+        "client_id": body.answer_id,
         "query_id": q.id,
         "session_id": session.id,
         "kind": parsed.kind,
@@ -314,14 +353,14 @@ def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPubl
         .values(answered=session.answered + 1, **done)
     )
     worker = update_worker(q.kind)
-    # The key holds the answer id, new by the checks above: no lookup needed (the unique
-    # constraint on the key still refuses a duplicate).
+    # The key holds the answer's row key, new by the checks above: no lookup needed (the
+    # unique constraint on the key still refuses a duplicate).
     jobs.enqueue_new(
         db,
         worker,
         session.id,
-        JobKey.answer(body.answer_id),
-        AnswerJob(op=JobOp.ANSWER, answer_id=body.answer_id).dump(),
+        JobKey.answer(row_id),
+        AnswerJob(op=JobOp.ANSWER, answer_id=row_id).dump(),
     )
     a = Answer(**fields)  # not added: the row is written above; this shapes the reply
     return _answer_public(a, session, False, version_before)

@@ -178,7 +178,7 @@ def _session_rows(db: Session, study_id: str, sid: str) -> Iterator[dict[str, An
         yield {
             "study_id": study_id,
             "session_id": sid,
-            "answer_id": a.id,
+            "answer_id": a.client_id,
             "query_id": q.id,
             "query_seq": q.seq,
             "query_kind": q.kind,
@@ -224,6 +224,21 @@ def export_jsonl(factory: sessionmaker[Session], study_id: str) -> Iterator[byte
         yield (json.dumps(row) + "\n").encode()
 
 
+FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r")
+"""What makes a spreadsheet read a cell as a formula (OWASP, CSV injection)."""
+
+
+def csv_cell(value: Any) -> Any:
+    """One CSV cell: lists and dicts as JSON; a text cell that a spreadsheet would run as
+    a formula gets a leading single quote (OWASP's neutralisation). Numbers stay numbers
+    (-1 is a feedback value, not a formula)."""
+    if isinstance(value, list | dict):
+        value = json.dumps(value)
+    if isinstance(value, str) and value.startswith(FORMULA_PREFIXES):
+        return "'" + value
+    return value
+
+
 def export_csv(factory: sessionmaker[Session], study_id: str) -> Iterator[bytes]:
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=EXPORT_COLUMNS)
@@ -232,7 +247,5 @@ def export_csv(factory: sessionmaker[Session], study_id: str) -> Iterator[bytes]
     for row in export_rows(factory, study_id):
         buf.seek(0)
         buf.truncate()
-        writer.writerow(
-            {k: json.dumps(v) if isinstance(v, list | dict) else v for k, v in row.items()}
-        )
+        writer.writerow({k: csv_cell(v) for k, v in row.items()})
         yield buf.getvalue().encode()
