@@ -190,6 +190,8 @@ class FeedbackTally:
     """Steps (or events) judged, silent f = 0 included."""
     positive: int = 0
     negative: int = 0
+    max_wall_run: int = 0
+    """The longest run of consecutive wall bumps in the episode (the planner's, if tallied)."""
 
     @property
     def nonzero(self) -> int:

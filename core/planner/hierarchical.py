@@ -22,7 +22,6 @@ from core.humans.registry import make_feedback_teacher
 from core.planner.abstract_env import AbstractEnv, AbstractEpisodeMetrics, FeedbackTally
 from core.planner.coach import CoachConfig, CoachLearner
 from core.planner.grid import Move
-from core.planner.policy import SoftmaxPolicy
 
 
 @dataclass(frozen=True)
@@ -48,6 +47,8 @@ class TrainingLog:
     metrics: list[AbstractEpisodeMetrics] = field(default_factory=list)
     feedback: list[FeedbackTally] = field(default_factory=list)
     """Feedback per episode; `nonzero` is what a person actually had to press."""
+    max_wall_runs: list[int] = field(default_factory=list)
+    """Per episode, the longest run of consecutive wall bumps."""
 
     @property
     def coverage(self) -> list[float]:
@@ -72,6 +73,7 @@ def run_episode(
     learner.start_episode()
     stream.reset()
     tally = FeedbackTally()
+    tally_run = [0, 0]  # current and longest run of consecutive wall bumps
 
     def apply(answer: tuple[int, int], latest: int) -> None:
         f, judged = answer
@@ -83,6 +85,8 @@ def run_episode(
     while not aenv.done:
         action = learner.policy.sample(state, rng)
         step = aenv.step(Move(action))
+        tally_run[0] = tally_run[0] + 1 if step.transition.wall_bump else 0
+        tally_run[1] = max(tally_run)
         learner.update(state, action, 0)  # records the step and its trace; f comes next
         answer = stream.observe(step.outcome, rng)
         if answer is not None:
@@ -91,6 +95,7 @@ def run_episode(
     latest = aenv.world.steps - 1
     for answer in stream.flush(rng):
         apply(answer, latest)
+    tally.max_wall_run = tally_run[1]
     return aenv.metrics(), tally
 
 
@@ -107,11 +112,13 @@ def train_hierarchical(
     delay = getattr(teacher, "delay", 0)
     stream = DelayedFeedback(teacher, delay)
     if learner is None:
-        policy = SoftmaxPolicy(aenv.n_states, temperature=cfg.coach.temperature)
+        spec = aenv.world.spec
+        policy = cfg.coach.policy(aenv.n_states, spec.rows, spec.cols)
         learner = CoachLearner(policy, cfg.coach, history=max(8, delay + 1))
     log = TrainingLog()
     for _ in range(cfg.episodes):
         metrics, tally = run_episode(aenv, learner, stream, rng, cfg.credit_latest, learn=cfg.learn)
         log.metrics.append(metrics)
         log.feedback.append(tally)
+        log.max_wall_runs.append(tally.max_wall_run)
     return learner, log
