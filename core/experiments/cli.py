@@ -19,6 +19,7 @@ FIGURES: dict[str, str] = {
     "fig5": "core.experiments.fig5",
     "fig6": "core.experiments.fig6",
     "teacher-bias": "core.experiments.teacher_bias",
+    "efficiency": "core.experiments.efficiency",
 }
 
 
