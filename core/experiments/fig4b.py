@@ -25,13 +25,13 @@ from core.experiments.sysid_common import (
     draw_truths,
     experiment_models,
     make_world,
-    nearest_candidate_error,
     pyplot,
     score,
     write_csv,
     write_summary,
 )
 from core.humans.registry import make_preference_teacher
+from core.pretrain_cli import nearest_candidate_error
 from core.sysid.finetune import FinetuneConfig, PreferenceSession
 from core.tasks import make_env
 

@@ -30,7 +30,6 @@ from core.experiments.sysid_common import (
     draw_truths,
     experiment_models,
     make_world,
-    nearest_candidate_error,
     pyplot,
     score,
     write_csv,
@@ -38,6 +37,7 @@ from core.experiments.sysid_common import (
 )
 from core.humans.base import PreferenceTeacher
 from core.humans.preference import ClosestCandidateTeacher, ScriptedPreferenceTeacher
+from core.pretrain_cli import nearest_candidate_error
 from core.sysid.finetune import FinetuneConfig, PreferenceSession
 from core.tasks import make_env
 

@@ -82,11 +82,6 @@ def draw_truths(candidates: CandidateSet, n: int, rng: np.random.Generator) -> l
     return [float(v) for v in rng.uniform(lo, hi, n)]
 
 
-def nearest_candidate_error(candidates: CandidateSet, phi: float) -> float:
-    """|φ - nearest candidate|: the floor of any estimate that picks one candidate."""
-    return float(np.min(np.abs(candidates.values - phi)))
-
-
 @dataclass
 class SessionWorld:
     """One session's world: true φ, SI's own slices and held-out slices (other seeds)."""
