@@ -20,7 +20,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from core.planner.abstract_env import AbstractEnvConfig
-from core.planner.coach import CoachConfig
+from core.planner.coach import DEFAULT_ONLINE_VARIANT, ONLINE_VARIANTS, CoachConfig
 from core.sysid.finetune import FinetuneConfig, Sampling
 from core.sysid.training import FinetuneLoss
 from core.types import Task
@@ -174,8 +174,22 @@ class StudyConfig(Strict):
         description="Bound on one preference update's gradient norm (null: plain SGD), "
         "as in the experiments (core.sysid.finetune.FinetuneConfig.max_grad_norm)",
     )
-    coach_alpha: float = Field(default=_COACH.alpha, gt=0, le=100)
+    coach_variant: str = Field(
+        default=DEFAULT_ONLINE_VARIANT,
+        description="COACH variant (core.planner.coach.ONLINE_VARIANTS; 'coach' is the "
+        "paper's Eq 1, 'untrained' switches COACH off); core's pick by default",
+    )
+    coach_alpha: float | None = Field(
+        default=None, gt=0, le=100, description="COACH step size α (null: the variant's)"
+    )
     coach_trace_decay: float = Field(default=_COACH.trace_decay, ge=0, lt=1)
+
+    @field_validator("coach_variant")
+    @classmethod
+    def _known_coach_variant(cls, v: str) -> str:
+        if v not in ONLINE_VARIANTS:
+            raise ValueError(f"coach_variant must be one of {list(ONLINE_VARIANTS)}")
+        return v
     clip_ticks: int | None = Field(
         default=_SI.clip_ticks,
         ge=5,

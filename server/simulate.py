@@ -33,6 +33,10 @@ class SessionRun:
     first_wait: float | None = None
     """Seconds from joining to the first query being ready (no answer precedes it)."""
     coverage_by_episode: list[float] = field(default_factory=list)
+    verdicts_by_episode: list[int] = field(default_factory=list)
+    """Non-zero feedback answers given in each episode (the last one may be unfinished)."""
+    max_wall_run: int = 0
+    """The longest run of consecutive wall-bump steps this participant was shown."""
     si_error: list[float] = field(default_factory=list)
     si_estimate: list[float] = field(default_factory=list)
     true_phi: float | None = None
@@ -99,6 +103,7 @@ def run_session(
         run = SessionRun(joined["session_id"])
         me = {"Authorization": f"Bearer {joined['token']}"}
         fb_teacher = pref_teacher = None
+        wall_run = 0
         deadline = time.monotonic() + timeout_s
         joined_at = time.perf_counter()
         sent_at: float | None = None
@@ -138,8 +143,15 @@ def run_session(
             body: dict[str, Any] = {"answer_id": uuid.uuid4().hex, "query_id": q["id"]}
             if q["kind"] == "feedback":
                 fb_teacher = fb_teacher or make_feedback_teacher(teacher)
-                f = fb_teacher.feedback(StepOutcome(**t["step"]), rng)
+                step = StepOutcome(**t["step"])
+                f = fb_teacher.feedback(step, rng)
                 body["feedback"] = int(f)
+                if step.step_index == 0 or not run.verdicts_by_episode:
+                    run.verdicts_by_episode.append(0)
+                    wall_run = 0
+                run.verdicts_by_episode[-1] += f != 0
+                wall_run = wall_run + 1 if step.wall_bump else 0
+                run.max_wall_run = max(run.max_wall_run, wall_run)
             else:
                 pref_teacher = pref_teacher or make_preference_teacher(teacher)
                 outcomes = [ClipOutcome.from_dict(c["outcome"]) for c in t["clips"]]
@@ -200,6 +212,16 @@ def simulate(
         return [f.result() for f in futures]
 
 
+def verdicts_to(run: SessionRun, target: float = 0.9) -> int | None:
+    """Non-zero verdicts given by the end of the first finished episode with coverage ≥ target."""
+    total = 0
+    for cov, n in zip(run.coverage_by_episode, run.verdicts_by_episode, strict=False):
+        total += n
+        if cov >= target:
+            return total
+    return None
+
+
 def format_curves(runs: list[SessionRun]) -> str:
     lines = []
     for r in runs:
@@ -210,6 +232,13 @@ def format_curves(runs: list[SessionRun]) -> str:
         if r.coverage_by_episode:
             lines.append(
                 "  coverage per episode: " + " ".join(f"{c:.2f}" for c in r.coverage_by_episode)
+            )
+        if r.verdicts_by_episode:
+            lines.append(
+                "  non-zero verdicts per episode: "
+                + " ".join(str(n) for n in r.verdicts_by_episode)
+                + f"; to coverage >= 0.9: {verdicts_to(r)}; longest wall-bump run "
+                + str(r.max_wall_run)
             )
         if r.si_error:
             lines.append(

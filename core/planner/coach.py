@@ -98,6 +98,12 @@ shared wiped/wall features and θ, w bounded to ±5: picked on the tuning seeds
 DEFAULT_ONLINE_VARIANT = "logit_features_bounded"
 """The variant a server's study uses unless it names another (docs/planner.md)."""
 
+UNTRAINED_VARIANT = "untrained"
+"""A study variant with COACH switched off: the uniform planner, the reference."""
+
+ONLINE_VARIANTS: tuple[str, ...] = (*COACH_VARIANTS, UNTRAINED_VARIANT)
+"""What a server's study may name as its COACH variant."""
+
 
 def coach_variant(name: str) -> CoachConfig:
     """The CoachConfig of a named variant; ValueError for an unknown name."""

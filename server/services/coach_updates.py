@@ -1,4 +1,9 @@
-"""The COACH worker's logic: Eq 1 per feedback answer, then plan the next feedback step.
+"""The COACH worker's logic: one COACH step per feedback answer, then plan the next step.
+
+The study's `coach_variant` picks the update (core.planner.coach.COACH_VARIANTS; by
+default core's DEFAULT_ONLINE_VARIANT, 'coach' is the paper's Eq 1, 'untrained' applies
+none) and π_abstract's parameterisation; `coach_alpha` (when set) and
+`coach_trace_decay` override the variant's.
 
 Each update runs inside the job's transaction: the new ModelVersion (naming its
 answer, unique), the answer's applied_at, the next query it plans, and the job's
@@ -7,11 +12,13 @@ answer, unique), the answer's applied_at, the next query it plans, and the job's
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from core.planner.coach import CoachConfig, coach_update
+from core.planner.coach import UNTRAINED_VARIANT, CoachConfig, coach_step, coach_variant
 from core.planner.grid import GridSpec, GridWorld
 from core.planner.policy import SoftmaxPolicy
 from server.models import Answer, Job, ModelVersion, Query, StudySession, utcnow
@@ -41,8 +48,16 @@ def _grid(session: StudySession) -> tuple[GridSpec, int]:
 
 
 def _coach_cfg(session: StudySession) -> CoachConfig:
+    """The study's COACH: its variant, with the study's α (if set) and trace decay λ."""
     cfg = study_config(session.study)
-    return CoachConfig(alpha=cfg.coach_alpha, trace_decay=cfg.coach_trace_decay)
+    name = "coach" if cfg.coach_variant == UNTRAINED_VARIANT else cfg.coach_variant
+    base = coach_variant(name)
+    alpha = base.alpha if cfg.coach_alpha is None else cfg.coach_alpha
+    return replace(base, alpha=alpha, trace_decay=cfg.coach_trace_decay)
+
+
+def _learns(session: StudySession) -> bool:
+    return study_config(session.study).coach_variant != UNTRAINED_VARIANT
 
 
 def _plan(
@@ -119,17 +134,20 @@ def _policy(mv: ModelVersion) -> SoftmaxPolicy:
 def _coach_step(
     session: StudySession, parent: ModelVersion, q: Query, feedback: int
 ) -> tuple[SoftmaxPolicy, np.ndarray]:
-    """Eq 1 for `feedback` on feedback query `q`, from version `parent`: (policy, trace)."""
+    """COACH for `feedback` on feedback query `q`, from version `parent`: (policy, trace).
+
+    The trace is flat over the policy's parameters (θ, then w for a feature policy)."""
     cc = _coach_cfg(session)
     params = CoachParams.model_validate(parent.params)
     policy = SoftmaxPolicy.from_dict(params.policy)
     step = FeedbackPayload.model_validate(q.payload)
-    trace = np.asarray(params.trace) if params.trace is not None else np.zeros_like(policy.theta)
-    if step.step_index == 0:
-        trace = np.zeros_like(policy.theta)  # credit never crosses an episode boundary
-    theta, trace = coach_update(policy.theta, trace, step.row.state, step.row.action, feedback, cc)
-    policy.theta = theta
-    return policy, trace
+    zeros = np.zeros(policy.n_params)
+    trace = np.asarray(params.trace, dtype=np.float64).reshape(-1) if params.trace else zeros
+    if step.step_index == 0 or trace.size != policy.n_params:
+        trace = zeros  # credit never crosses an episode boundary
+    if not _learns(session):
+        return policy, trace
+    return coach_step(policy, trace, step.row.state, step.row.action, feedback, cc)
 
 
 def likely_moves(
@@ -199,14 +217,14 @@ def _first_version(db: Session, session: StudySession) -> None:
         return
     spec, steps = _grid(session)
     n_states = GridWorld(spec, (0, 0), steps).n_states
-    policy = SoftmaxPolicy(n_states, temperature=_coach_cfg(session).temperature)
+    policy = _coach_cfg(session).policy(n_states, spec.rows, spec.cols)
     params = CoachParams(policy=policy.to_dict())
     mv = new_version(db, session, ModelKind.COACH, None, None, params=params.dump())
     _plan(db, session, mv, 0, GridWorld(spec, (0, 0), steps).reset())
 
 
 def _apply_feedback(db: Session, session: StudySession, answer_id: str) -> None:
-    """Eq 1 for one answer: the next version, the session's coverage, the next step."""
+    """COACH for one answer: the next version, the session's coverage, the next step."""
     answer = db.get(Answer, answer_id)
     assert answer is not None
     if db.scalar(select(ModelVersion.id).where(ModelVersion.answer_id == answer.id)):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from core.planner.abstract_env import AbstractEnvConfig
-from core.planner.coach import CoachConfig
+from core.planner.coach import DEFAULT_ONLINE_VARIANT, CoachConfig
 from core.planner.grid import GridSpec, GridWorld
 from core.sysid.finetune import FinetuneConfig
 from server.schemas import StudyConfig
@@ -18,7 +18,9 @@ def test_study_defaults_are_cores() -> None:
         grid.cols,
         grid.max_steps,
     )
-    assert (cfg.coach_alpha, cfg.coach_trace_decay) == (coach.alpha, coach.trace_decay)
+    # COACH: core's pick of variant, with that variant's α (null here) and core's λ.
+    assert (cfg.coach_variant, cfg.coach_alpha) == (DEFAULT_ONLINE_VARIANT, None)
+    assert cfg.coach_trace_decay == coach.trace_decay
     assert (cfg.n_way, cfg.p, cfg.loss, cfg.si_lr, cfg.si_max_grad_norm, cfg.clip_ticks) == (
         si.num_shown,
         si.p,
