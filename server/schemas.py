@@ -107,8 +107,11 @@ def _where(loc: Sequence[int | str]) -> str:
 
 def error_reason(error: Mapping[str, Any]) -> str:
     """The message of one validation error, naming the field where pydantic's does not."""
-    if error.get("type") == "finite_number":
+    kind = error.get("type")
+    if kind == "finite_number":
         return f"{_where(error.get('loc', ()))} must be a finite number"
+    if kind == "string_unicode":  # a lone surrogate (\ud800) in the JSON text
+        return f"{_where(error.get('loc', ()))} must be valid Unicode text"
     return str(error.get("msg"))
 
 
