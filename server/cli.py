@@ -1,4 +1,5 @@
-"""`coachlab serve`, `worker render|coach|sysid`, `simulate` and `researcher add|list`."""
+"""`coachlab serve`, `worker render|coach|sysid`, `simulate`, `researcher add|list` and
+`jobs retry`."""
 
 from __future__ import annotations
 
@@ -77,6 +78,19 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     radd.set_defaults(func=_researcher_add)
     rlist = rsub.add_parser("list", help="list researchers (ids and names; tokens are hashed)")
     rlist.set_defaults(func=_researcher_list)
+
+    jobs_cmd = sub.add_parser("jobs", help="the job queue: re-run failed jobs")
+    jsub = jobs_cmd.add_subparsers(dest="jobs_cmd", required=True)
+    jretry = jsub.add_parser(
+        "retry",
+        help="queue failed jobs again now, with a fresh set of retries (once a fault's "
+        "cause is fixed); prints each job it re-queued",
+    )
+    which = jretry.add_mutually_exclusive_group(required=True)
+    which.add_argument("--study", metavar="ID", help="the failed jobs of this study's sessions")
+    which.add_argument("--session", metavar="ID", help="the failed jobs of this session")
+    which.add_argument("--all-failed", action="store_true", help="every failed job")
+    jretry.set_defaults(func=_jobs_retry)
 
 
 def _pretrain_if_needed(settings: object, quick: bool = False) -> None:
@@ -260,6 +274,25 @@ def _researcher_list(args: argparse.Namespace) -> int:
     with transaction(make_session_factory(make_engine(settings))) as db:
         for r in list_researchers(db):
             print(f"{r.id}  {r.name}  {r.created_at:%Y-%m-%d %H:%M}")
+    return 0
+
+
+def _jobs_retry(args: argparse.Namespace) -> int:
+    from server.bootstrap import migrate
+    from server.db import make_engine, make_session_factory, transaction
+    from server.services import jobs
+    from server.settings import Settings
+
+    settings = Settings()
+    migrate(settings)
+    with transaction(make_session_factory(make_engine(settings))) as db:
+        done = jobs.requeue_failed(db, study_id=args.study, session_id=args.session)
+        lines = [
+            f"re-queued job {j.id} ({j.kind} {j.dedupe_key}, session {j.session_id}): "
+            f"last error {jobs.short_error(j.error, paths=True)}"
+            for j in done
+        ]
+    print("\n".join([*lines, f"{len(lines)} failed job(s) re-queued"]))
     return 0
 
 

@@ -99,6 +99,9 @@ class StudySession(Base):
     """One participant's run through a study, with its hidden ground truth."""
 
     __tablename__ = "sessions"
+    __table_args__ = (
+        Index("uq_sessions_study_join_key", "study_id", "join_key_hash", unique=True),
+    )
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
     study_id: Mapped[str] = mapped_column(ForeignKey("studies.id"), index=True)
@@ -119,6 +122,12 @@ class StudySession(Base):
     completion_code: Mapped[str | None] = mapped_column(String(32))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     completed_at: Mapped[datetime | None]
+    join_key_hash: Mapped[str | None] = mapped_column(String(64))
+    """Domain-separated SHA-256 of the client's join key (`server.services.join_keys`):
+    a retried join with the key finds this session. Unique within the study."""
+    join_token_sealed: Mapped[str | None] = mapped_column(String(128))
+    """The session's token sealed under the join key (hex), so a retried join can hand
+    back the same token while the store keeps neither the token nor the key."""
 
     study: Mapped[Study] = relationship(back_populates="sessions")
 
@@ -261,4 +270,9 @@ class Job(Base):
     claimed_at: Mapped[datetime | None]
     finished_at: Mapped[datetime | None]
     error: Mapped[str | None] = mapped_column(String(2000))
+    """The last failed attempt's traceback (kept until an attempt succeeds)."""
+    retry_at: Mapped[datetime | None]
+    """Not claimed before this time: a failed attempt's backoff, or a failed job's
+    cool-down before its next round (`server.services.jobs.RetryPolicy`); a failed job
+    with none is failed for good (until `coachlab jobs retry`)."""
     created_at: Mapped[datetime] = mapped_column(default=utcnow)

@@ -235,6 +235,15 @@ class StudiesPublic(BaseModel):
 
 class JoinRequest(Strict):
     external_id: Annotated[str, Field(max_length=200), AfterValidator(_plain)] | None = None
+    join_key: str | None = Field(
+        default=None,
+        min_length=22,
+        max_length=64,
+        pattern=r"^[A-Za-z0-9_.:-]+$",
+        description="Client-generated random key (128 bits or more, e.g. 32 hex digits): a "
+        "retried join with it returns the same session and token (200) instead of a new "
+        "one. It fetches the token, so keep it as secret as the token.",
+    )
 
 
 class JoinPublic(BaseModel):

@@ -28,8 +28,8 @@ from server.schemas import (
     NextQueryPublic,
     ProgressPublic,
 )
-from server.services import participation
-from server.services.waiting import MAX_WAIT_S, ReadyWaiter
+from server.services import join_keys, participation
+from server.services.waiting import MAX_WAIT_S, HeldUp, ReadyWaiter, held_up
 from server.settings import Settings
 from server.statuses import NextStatus
 
@@ -43,13 +43,23 @@ ERRORS: dict[int | str, dict[str, object]] = {
     "/studies/{study_id}/join",
     status_code=status.HTTP_201_CREATED,
     response_model=JoinPublic,
-    responses=ERRORS,
+    responses={**ERRORS, 200: {"model": JoinPublic, "description": "replayed join (join_key)"}},
 )
-def join(study_id: str, db: SessionDep, body: JoinRequest | None = None) -> JoinPublic:
+def join(
+    study_id: str, db: SessionDep, response: Response, body: JoinRequest | None = None
+) -> JoinPublic:
     study = db.get(Study, study_id)
     if study is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")
-    out = participation.join(db, study, body or JoinRequest())
+    body = body or JoinRequest()
+    try:
+        if body.join_key is not None and join_keys.find(
+            db, study.id, body.join_key, body.external_id
+        ):
+            response.status_code = status.HTTP_200_OK  # a retry: the first join's session
+        out = participation.join(db, study, body)
+    except join_keys.JoinKeyClash as err:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(err)) from None
     db.commit()
     return out
 
@@ -62,7 +72,12 @@ def get_progress(session: ParticipantDep) -> ProgressPublic:
 @router.get(
     "/session/next",
     response_model=NextQueryPublic,
-    responses={**ERRORS, 202: {"model": NextQueryPublic, "description": "still rendering"}},
+    responses={
+        **ERRORS,
+        202: {"model": NextQueryPublic, "description": "still rendering"},
+        500: {"model": ErrorPublic, "description": "a job it needs failed, no retry left"},
+        503: {"model": ErrorPublic, "description": "a job it needs failed, retry scheduled"},
+    },
 )
 async def next_query(
     request: Request,
@@ -81,14 +96,20 @@ async def next_query(
         ),
     ] = 0.0,
 ) -> NextQueryPublic:
-    session, out = await run_unit(settings, db, _next_committed, token, settings)
+    session, out, held = await run_unit(settings, db, _next_committed, token, settings)
     # No transaction is open while waiting: the wait holds no lock and no thread.
     if (
-        out.status == NextStatus.RENDERING
+        held is None
+        and out.status == NextStatus.RENDERING
         and wait_s > 0
         and await _waiter(request).wait(session.id, session.answered, wait_s)
     ):
-        _, out = await run_unit(settings, db, _next_committed, token, settings)
+        _, out, held = await run_unit(settings, db, _next_committed, token, settings)
+    if held is not None:  # never "rendering" for a query that waits on a failed job
+        headers = {"Cache-Control": "no-store"}
+        if held.retry_after_s is not None:
+            headers["Retry-After"] = str(held.retry_after_s)
+        raise HTTPException(held.status_code, held.detail, headers=headers)
     if out.status == NextStatus.RENDERING:
         response.status_code = status.HTTP_202_ACCEPTED
         response.headers["Retry-After"] = str(settings.retry_after_s)
@@ -98,11 +119,14 @@ async def next_query(
 
 def _next_committed(
     db: Session, token: str, settings: Settings
-) -> tuple[StudySession, NextQueryPublic]:
+) -> tuple[StudySession, NextQueryPublic, HeldUp | None]:
     session = participant_session(db, token)
     out = participation.next_query(db, session, settings.retry_after_s)
+    held = None
+    if out.status == NextStatus.RENDERING:
+        held = held_up(db, session.id, session.answered)
     db.commit()
-    return session, out
+    return session, out, held
 
 
 def _waiter(request: Request) -> ReadyWaiter:

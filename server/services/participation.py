@@ -32,7 +32,7 @@ from server.schemas import (
     QueryPublic,
 )
 from server.security import hash_token, new_id, new_token
-from server.services import jobs
+from server.services import jobs, join_keys
 from server.services.job_keys import JobKey
 from server.services.streams import kinds
 from server.services.studies import candidate_values, session_config, study_config
@@ -58,7 +58,23 @@ class AnswerRejected(Exception):
 
 
 def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
+    """A new session of `study`; with a `join_key` already used in this study, the session
+    that join made, with the same token (`join_keys.find`; JoinKeyClash when it named
+    another external_id). Two racing joins with one key: the unique index refuses the
+    second (IntegrityError, 409), whose retry then finds the first."""
     cfg = study_config(study)
+    if body.join_key is not None:
+        found = join_keys.find(db, study.id, body.join_key, body.external_id)
+        if found is not None:
+            again, token = found
+            return JoinPublic(
+                session_id=again.id,
+                token=token,
+                study_id=study.id,
+                task=cfg.task,
+                mode=cfg.mode,
+                budget=cfg.budget,
+            )
     if cfg.seed is None:
         seed = secrets.randbits(31)
     else:
@@ -84,6 +100,9 @@ def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
         controller=CONTROLLER_PENDING,
         state=SessionState.fresh().dump(),
     )
+    if body.join_key is not None:
+        session.join_key_hash = join_keys.key_hash(study.id, body.join_key)
+        session.join_token_sealed = join_keys.seal(study.id, body.join_key, token)
     db.add(session)
     db.flush()
     for kind in kinds(cfg.mode):

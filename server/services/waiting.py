@@ -1,4 +1,5 @@
-"""Long-poll for GET next: hold a request until its query is ready, without busy polling.
+"""Long-poll for GET next: hold a request until its query is ready, without busy polling;
+and what to answer instead of "rendering" when the query waits on a failed job.
 
 Queries turn ready in the render workers (other processes), so the API cannot be told;
 instead one poller per app checks, every `poll_s`, all the (session, seq) pairs that
@@ -6,6 +7,9 @@ requests are waiting for in ONE small read, and wakes those whose query is ready
 waiting request holds no database transaction and no threadpool thread, so a few
 hundred of them cost one query per `poll_s`, where clients that poll cost a request
 each (auth, a transaction, JSON) every few tens of milliseconds.
+
+A query whose job failed is not "rendering" (202) but held up (`held_up`): 503 with the
+reason and Retry-After while a retry is scheduled, 500 once no automatic retry is left.
 """
 
 from __future__ import annotations
@@ -13,13 +17,18 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import sqlite3
+from dataclasses import dataclass
+from datetime import datetime
 
 from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select, tuple_
 from sqlalchemy.orm import Session, sessionmaker
 
-from server.models import Query
+from server.models import Query, utcnow
+from server.services import jobs
+from server.services.job_keys import KeyKind
 from server.statuses import QueryStatus
 
 log = logging.getLogger("coachlab.waiting")
@@ -119,3 +128,49 @@ class ReadyWaiter:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await self._task
+
+
+_SOMETHING = "a job this query needs failed"
+_WHAT = {
+    KeyKind.PREFERENCE_CLIP: "the clips for this query could not be rendered",
+    KeyKind.FEEDBACK_BRANCH: "the clip for this step could not be rendered",
+    KeyKind.ANSWER: "your last answer is stored, but the robot's model could not be "
+    "updated with it",
+    KeyKind.STREAM_INIT: "this session could not be set up",
+}
+
+
+@dataclass(frozen=True)
+class HeldUp:
+    """GET next's reply when the next query waits on a failed job."""
+
+    status_code: int
+    """503 while a retry is scheduled, 500 once none is left."""
+    detail: str
+    retry_after_s: int | None
+    """Seconds until the retry (the Retry-After header), None when none is scheduled."""
+
+
+def held_up(db: Session, session_id: str, seq: int, now: datetime | None = None) -> HeldUp | None:
+    """Why query `seq` of `session_id` is not coming (`jobs.stalls`), or None when nothing
+    it waits for has failed (or a retry is due or under way: then it is "rendering")."""
+    now = now or utcnow()
+    stalls = jobs.stalls(db, session_id, seq, now)
+    if not stalls:
+        return None
+    first = stalls[0]  # a terminal one, else the earliest retry
+    what = _SOMETHING if first.kind is None else _WHAT.get(first.kind, _SOMETHING)
+    if first.retry_at is None:
+        return HeldUp(
+            500,
+            f"{what}: {first.error}; no automatic retry is left after {first.attempts} "
+            f"attempts. Please tell the study's researcher (session {session_id}); once "
+            "they re-run it, reload this page to go on.",
+            None,
+        )
+    wait = max(1, math.ceil((first.retry_at - now).total_seconds()))
+    return HeldUp(
+        503,
+        f"{what}: {first.error}; retrying at {first.retry_at:%H:%M:%S} UTC (in {wait} s)",
+        wait,
+    )

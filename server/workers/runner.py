@@ -66,7 +66,7 @@ class Worker:
     def fail(self, job_id: int, error: str) -> None:
         log.error("%s job %s failed:\n%s", self.kind, job_id, error)
         with transaction(self.factory) as db:
-            jobs.fail(db, job_id, error)
+            jobs.fail(db, job_id, error, self.worker_id)
 
     def run(self) -> None:
         self._setup()

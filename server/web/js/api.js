@@ -10,8 +10,16 @@ export class ApiError extends Error {
   }
 }
 
-/** True when the request never got an HTTP answer (server down, network gone). */
-export class Unreachable extends Error {}
+/** True when the request never got an HTTP answer (server down, network gone), or a
+ * 502/503/504. The server's own 503 says why (`detail`) and when to come back
+ * (`retryAfter`, seconds); a proxy's leaves both null. */
+export class Unreachable extends Error {
+  constructor(message, detail = null, retryAfter = null) {
+    super(message);
+    this.detail = detail;
+    this.retryAfter = retryAfter;
+  }
+}
 
 export async function request(method, path, { token, body, signal } = {}) {
   const headers = { Accept: "application/json" };
@@ -31,7 +39,12 @@ export async function request(method, path, { token, body, signal } = {}) {
     throw new Unreachable(String(err));
   }
   // A proxy in front of a stopped server answers 502/503/504: treat that as unreachable.
-  if ([502, 503, 504].includes(response.status)) throw new Unreachable(`HTTP ${response.status}`);
+  if ([502, 503, 504].includes(response.status)) {
+    const body = await response.json().catch(() => null);
+    const detail = typeof body?.detail === "string" ? body.detail : null;
+    const retry = Number(response.headers.get("Retry-After")) || null;
+    throw new Unreachable(`HTTP ${response.status}`, detail, retry);
+  }
   const text = await response.text();
   const data = text ? JSON.parse(text) : null;
   if (!response.ok)

@@ -29,12 +29,22 @@ function setProgress(progress) {
   $("progress-fill").style.width = `${budget ? (100 * answered) / budget : 0}%`;
 }
 
+/** Join once: the key is kept until the join is acknowledged, so a retry after a lost
+ * reply (Start again) gets the same session instead of a second one. */
 async function join() {
+  const keyName = `coachlab.join.${studyId}`;
+  let joinKey = sessionStorage.getItem(keyName);
+  if (!joinKey) {
+    const bytes = crypto.getRandomValues(new Uint8Array(16));
+    joinKey = Array.from(bytes, (b) => b.toString(16).padStart(2, "0")).join("");
+    sessionStorage.setItem(keyName, joinKey);
+  }
   const { data } = await request("POST", `/studies/${encodeURIComponent(studyId)}/join`, {
-    body: {},
+    body: { join_key: joinKey },
   });
   const session = { token: data.token, session_id: data.session_id };
   sessionStorage.setItem(storeKey, JSON.stringify(session));
+  sessionStorage.removeItem(keyName);
   return session;
 }
 
@@ -46,6 +56,7 @@ async function nextQuery(token, views) {
     try {
       const { data } = await request("GET", "/session/next?wait_s=5", { token });
       offline(false);
+      $("error").hidden = true;
       if (data.status === "rendering") {
         views.waiting(true);
         await sleep(1000 * (data.retry_after_s || 0.3));
@@ -54,6 +65,14 @@ async function nextQuery(token, views) {
       return data;
     } catch (err) {
       if (!(err instanceof Unreachable)) throw err;
+      if (err.detail) {
+        // The server is up, but this query's clips failed: say why, try again when told.
+        offline(false);
+        showError(err.detail);
+        views.waiting(true);
+        await sleep(1000 * Math.min(err.retryAfter || 5, 10));
+        continue;
+      }
       offline(true);
       await sleep(1000);
     }
