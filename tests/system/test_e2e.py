@@ -66,6 +66,7 @@ def test_serve_feedback_and_preference_studies_through_http(quick_models: Path) 
                 "grid_cols": 2,
                 "episode_steps": 3,
                 "budget": 15,
+                "coach_variant": "coach",  # the paper's Eq 1 (the default learns in one episode)
                 "coach_alpha": 10.0,
                 "seed": 1,
             }

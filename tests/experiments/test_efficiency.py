@@ -1,0 +1,40 @@
+"""`coachlab experiment efficiency --quick`: outputs, summary keys and the claims' direction."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+from coachlab.cli import main
+from core.planner.coach import DEFAULT_ONLINE_VARIANT
+
+
+def test_efficiency_quick_shows_the_claims_direction(tmp_path: Path) -> None:
+    assert main(["experiment", "efficiency", "--out", str(tmp_path), "--quick"]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert (tmp_path / "efficiency_4x4.png").stat().st_size > 0
+    with open(tmp_path / "efficiency.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["variant"] for r in rows} == {"untrained", "coach", DEFAULT_ONLINE_VARIANT}
+    assert not set(summary["eval_seeds"]) & set(summary["tuning_seeds"])
+
+    grid = summary["coach"]["4x4"]
+    for variant in ("untrained", "coach", DEFAULT_ONLINE_VARIANT):
+        for teacher in ("perfect", "wrong_0.2"):
+            e = grid[variant][teacher]
+            assert len(e["mean_coverage"]) == summary["episodes"]
+            assert "verdicts_to_0_9" in e
+    best, untrained, coach = (grid[v] for v in (DEFAULT_ONLINE_VARIANT, "untrained", "coach"))
+    # The winner stays at >= 0.9 within 150 verdicts; the untrained planner never does.
+    for teacher in ("perfect", "wrong_0.2"):
+        assert best[teacher]["verdicts_to_0_9"] is not None
+        assert best[teacher]["verdicts_to_0_9"] <= 150
+        assert best[teacher]["frac_first_0_9_within_150"] >= 0.9
+        gain = best[teacher]["mean_coverage_all"] - untrained[teacher]["mean_coverage_all"]
+        assert gain >= 0.1
+    assert untrained["perfect"]["verdicts_to_0_9"] is None
+    # The paper's COACH under the same budget and seeds is slower (or never stays at 0.9).
+    plain = coach["perfect"]["verdicts_to_0_9"]
+    assert plain is None or plain > best["perfect"]["verdicts_to_0_9"]
+    assert best["perfect"]["max_wall_run"] < 10
