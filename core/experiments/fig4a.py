@@ -239,7 +239,7 @@ def _plot(path: Path, summary: dict[str, Any]) -> None:
     import matplotlib.pyplot as plt
 
     episodes = summary["episodes"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4), sharey=True)
     for ax, suffix, title in (
         (axes[0], "", "perfect feedback"),
         (axes[1], "_mistake", "teacher mistakes"),
@@ -263,6 +263,14 @@ def _plot(path: Path, summary: dict[str, Any]) -> None:
             ax.legend(fontsize=8, loc="lower right")
         else:
             ax.text(0.5, 0.5, "no mistake-rate runs (--quick)", ha="center", transform=ax.transAxes)
+    ax = axes[2]
+    for key, verdicts in summary["mean_verdicts"].items():
+        ax.plot(verdicts, summary[key]["mean_coverage"], marker=".", label=key)
+    ax.axhline(TARGET_COVERAGE, ls=":", color="gray")
+    ax.set_title("Fig 4a: perfect feedback, against verdicts")
+    ax.set_xlabel("non-zero verdicts (cumulative, seed mean)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
     axes[0].set_ylabel("fraction of cells wiped")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -320,6 +328,14 @@ def run(out: Path, quick: bool = False, seed: int = 0, cfg: Fig4aConfig | None =
             "mean_coverage": round(float(np.mean(f_starts)), 4),
             "std_coverage": round(float(np.std(f_starts)), 4),
         },
+    }
+    # Seed-mean cumulative non-zero verdicts at each episode's end: the x-axis in verdicts.
+    summary["mean_verdicts"] = {
+        key: [
+            round(float(v), 1)
+            for v in np.cumsum([r.feedback_nonzero for r in groups[key]], axis=1).mean(axis=0)
+        ]
+        for key in ("hierarchical", "hierarchical_untrained", "pretrained_coach")
     }
     for eps in cfg.mistake_rates:
         summary[f"hierarchical_mistake_{eps}"] = curve(f"hierarchical_mistake_{eps}")

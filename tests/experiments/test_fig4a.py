@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import os
 import resource
@@ -37,6 +38,8 @@ def test_fig4a_quick_shows_the_claims_direction(tmp_path: Path) -> None:
         assert set(summary[method]) == {"mean_coverage", "std_coverage"}
         assert len(summary[method]["mean_coverage"]) == len(summary[method]["std_coverage"]) == n
     assert summary["feedback_count"]["hierarchical"] > 0
+    for method, verdicts in summary["mean_verdicts"].items():  # the x-axis in verdicts
+        assert len(verdicts) == n and all(b > a for a, b in itertools.pairwise(verdicts)), method
     assert summary["feedback_count"]["pretrained_coach"] > 0
     assert summary["low_level_controller"] == "expert"  # --quick never reads models/
     assert (tmp_path / "fig4a.png").stat().st_size > 0
