@@ -68,6 +68,9 @@ class FinetuneConfig:
     kept 0.9 at ~0.41 while the unshown truth drained to 0.01 and the estimate moved
     away. Conditioned on the pair, the same loss moves log D(φ_pref) up and
     log D(φ_rej) down by p each (per unit step), and nothing else."""
+    per_slice: bool = False
+    """Apply the answer to every slice's distribution (the loss is their mean) instead of
+    to the session's mean distribution."""
     trainable: Trainable = "all"
     """Which of SI's weights a preference moves: 'all', or only the output layer
     ('head'), whose change shifts the belief alike on every slice of the world."""
@@ -117,6 +120,7 @@ def apply_preference(
     optimizer: torch.optim.Optimizer | None = None,
     max_grad_norm: float | None = None,
     over_shown: bool = True,
+    per_slice: bool = False,
 ) -> float | None:
     """One Alg 2 update of `model` from one answered query; the server's entry point.
 
@@ -157,6 +161,7 @@ def apply_preference(
         p,
         max_grad_norm,
         over_shown,
+        per_slice,
     )
 
 
@@ -273,6 +278,7 @@ class PreferenceSession:
             optimizer=self._optimizer,
             max_grad_norm=self.cfg.max_grad_norm,
             over_shown=self.cfg.over_shown,
+            per_slice=self.cfg.per_slice,
         )
         record = StepRecord(shown, outcomes, answer, loss, self.estimate())
         self.history.append(record)

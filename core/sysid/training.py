@@ -165,6 +165,7 @@ def finetune_step(
     p: float = 0.25,
     max_grad_norm: float | None = None,
     over_shown: bool = True,
+    per_slice: bool = False,
 ) -> float:
     """Alg 2, line 5: one gradient step on one answered preference.
 
@@ -187,13 +188,19 @@ def finetune_step(
         raise ValueError(f"chosen must be a position in shown {list(shown)}, got {chosen}")
     chosen_t = torch.tensor([chosen], dtype=torch.long)
     model.train()
-    dist = model.session_distribution(x)
+    if per_slice:
+        # The answer applied to every slice's own distribution (the loss is their mean).
+        dist = model(x)
+        shown_t = shown_t.expand(dist.shape[0], -1)
+        chosen_t = chosen_t.expand(dist.shape[0])
+    else:
+        dist = model.session_distribution(x)
     if loss == "ce":
         value = cross_entropy_preference_loss(dist, shown_t[:, chosen])
     elif over_shown:
         pair = dist.gather(1, shown_t)
         pair = pair / pair.sum(dim=1, keepdim=True)
-        local = torch.arange(shown_t.shape[1]).unsqueeze(0)
+        local = torch.arange(shown_t.shape[1]).unsqueeze(0).expand(shown_t.shape[0], -1)
         if shown_t.shape[1] == 2:
             value = soft_preference_loss(pair, local[:, chosen], local[:, 1 - chosen], p)
         else:
