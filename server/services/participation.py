@@ -84,7 +84,9 @@ def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
     if cfg.true_phi.kind == "fixed":
         true_phi: float | None = cfg.true_phi.value
     else:
-        true_phi = float(np.random.default_rng([seed, 7]).choice(values))
+        # Drawn from the continuous range Φ covers, as core's experiments do (Φ stays the
+        # candidate set the clips show).
+        true_phi = float(np.random.default_rng([seed, 7]).uniform(min(values), max(values)))
     if cfg.mode == "feedback":
         true_phi = cfg.true_phi.value if cfg.true_phi.kind == "fixed" else None
     participant = Participant(study_id=study.id, external_id=body.external_id)
