@@ -42,8 +42,10 @@ class AbstractEnvConfig:
     """Timeout of one planner step in 20 Hz ticks (3 s; a one-cell slide takes ~15-25)."""
     arrival_tolerance: float = WIPE_GOAL_TOLERANCE
     """The sponge has arrived when its tip is this close (xy, m) to the cell centre."""
-    settle_ticks: int = 10
-    """Ticks at reset that lower the sponge onto the start cell before the first step."""
+    settle_ticks: int = 40
+    """Ticks at reset that lower the sponge onto the start cell before the first step:
+    the wipe env starts 0.87 m high whatever the desk (no φ in the start) and descends
+    at most 0.10 m/s, so a 0.76 m desk is reached and pressed within ~1.5 s."""
     desk_height: float = DESK_HEIGHT_DEFAULT
     """True desk height φ of the simulated scene (m)."""
     believed_phi: float | None = None

@@ -69,7 +69,9 @@ def test_wall_bump_runs_no_ticks_and_revisit_is_flagged(aenv: AbstractEnv) -> No
 
 
 def test_forced_miss_resyncs_to_the_sponges_true_cell() -> None:
-    cfg = AbstractEnvConfig(max_ticks_per_step=15)
+    # The wrong-way controller slides during the reset's settle ticks too: keep them few so
+    # that the sponge starts near the start cell (it need not be pressed for this check).
+    cfg = AbstractEnvConfig(max_ticks_per_step=15, settle_ticks=10)
     aenv = AbstractEnv(WrongWayController(), cfg)
     aenv.reset(seed=0)
     step = aenv.step(Move.UP)  # aims at (1, 0); the controller slides towards +y instead

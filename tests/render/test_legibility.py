@@ -47,7 +47,11 @@ def tool_rgba(renderer: ClipRenderer, env: WipeEnv) -> tuple[float, ...]:
 
 def test_sponge_colour_follows_real_contact(renderer: ClipRenderer, wipe_env: WipeEnv) -> None:
     wipe_env.reset(seed=0, options={"start": (0.45, 0.0), "goal": (0.45, 0.0)})
-    lifted = renderer.frame(wipe_env.scene)  # starts 5 mm above the desk
+    # From the 0.87 m approach height down to 5 mm above the desk, not yet touching.
+    while wipe_env.scene.tool_pos[2] > wipe_env.scene.desk_height + 0.005:
+        wipe_env.step(wipe_env.expert_action())
+    assert wipe_env.scene.tool_contact_force()[2] < 1.0
+    lifted = renderer.frame(wipe_env.scene)
     assert tool_rgba(renderer, wipe_env) == pytest.approx(NO_CONTACT_RGBA)
     for _ in range(10):
         wipe_env.step(wipe_env.expert_action())
