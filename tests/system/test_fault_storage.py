@@ -3,12 +3,12 @@
 A real `coachlab serve` (API, COACH and SI threads, 2 render worker processes) on SQLite,
 participants driving sessions through the API. Once each has answered, the clip
 directory is swapped for a regular FILE (root ignores chmod, not this: every clip write
-fails with NotADirectoryError or FileExistsError), held until render jobs have used up
-a round of attempts and are cooling down, then put back. Without a restart every session
-completes, nothing acknowledged is lost or doubled (the exactly-once audit of the kill
-test), GET next said why while it waited (503 with the reason, never "rendering" for a
-failed query), and each participant's join, sent twice as if its reply had been lost,
-made one session.
+fails with NotADirectoryError or FileExistsError), held until render jobs have used up a
+round of attempts and are cooling down and a participant was told why, then put back.
+Without a restart every session completes, nothing acknowledged is lost or doubled (the
+exactly-once audit of the kill test), GET next said why while it waited (503 with the
+reason, never "rendering" for a failed query), and each participant's join, sent twice
+as if its reply had been lost, made one session.
 """
 
 from __future__ import annotations
@@ -156,9 +156,13 @@ def test_clip_storage_outage_mid_session(tmp_path: Path) -> None:
         clips.rename(away)
         clips.write_text("not a directory: every clip write fails")
         t_fault = time.monotonic()
-        _wait(
-            "render jobs cooling down after a failed round",
-            lambda: time.monotonic() - t_fault >= OUTAGE_MIN_S and _cooling(db_path) > 0,
+        _wait(  # long enough for a round to fail and a participant to be told why
+            "render jobs cooling down after a failed round, and a held-up participant",
+            lambda: (
+                time.monotonic() - t_fault >= OUTAGE_MIN_S
+                and _cooling(db_path) > 0
+                and any(r.held for r in people.runs)
+            ),
             OUTAGE_MAX_S,
         )
         clips.unlink()
