@@ -16,7 +16,6 @@ from server.db import make_engine, make_session_factory
 from server.deps import reject_undeclared_query
 from server.middleware import BodyLimit, SecurityHeaders
 from server.routes import clips, health, pages, participant, research, studies
-from server.routes.params import check_path_params
 from server.schemas import ErrorPublic, error_reason
 from server.settings import Settings, get_settings
 
@@ -69,10 +68,7 @@ def create_app(
             status_code=409,
         )
 
-    api = APIRouter(
-        prefix="/api/v1",
-        dependencies=[Depends(reject_undeclared_query), Depends(check_path_params)],
-    )
+    api = APIRouter(prefix="/api/v1", dependencies=[Depends(reject_undeclared_query)])
     api.include_router(studies.router)
     api.include_router(participant.router)
     api.include_router(research.router)

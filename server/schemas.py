@@ -13,7 +13,6 @@ from pydantic import (
     ConfigDict,
     Field,
     StrictInt,
-    ValidationInfo,
     field_validator,
     model_validator,
 )
@@ -48,46 +47,40 @@ def unstorable_char(value: str) -> tuple[int, str] | None:
     return None
 
 
-def _field(info: ValidationInfo) -> str:
-    return info.field_name or "the value"
-
-
-def _plain(value: str, info: ValidationInfo) -> str:
+def no_control_characters(value: str) -> str:
+    """`value`, or a validation error ('control_characters') if it holds a character that
+    `unstorable_char` finds. The message leaves the field to `error_reason`."""
     bad = unstorable_char(value)
     if bad is not None:
         raise PydanticCustomError(
             "control_characters",
-            "{field} must not contain control characters (U+{code} at position {at})",
-            {"field": _field(info), "code": f"{ord(bad[1]):04X}", "at": bad[0]},
+            "must not contain control characters (U+{code} at position {at})",
+            {"code": f"{ord(bad[1]):04X}", "at": bad[0]},
         )
     return value
 
 
-def _name(value: str, info: ValidationInfo) -> str:
-    value = _plain(value, info).strip()
+def _name(value: str) -> str:
+    value = no_control_characters(value).strip()
     if not value:
-        raise PydanticCustomError(
-            "blank_string", "{field} must not be empty or only whitespace", {"field": _field(info)}
-        )
+        raise PydanticCustomError("blank_string", "must not be empty or only whitespace")
     return value
 
 
-Ident = Annotated[str, Field(min_length=1, max_length=64), AfterValidator(_plain)]
+Ident = Annotated[str, Field(min_length=1, max_length=64), AfterValidator(no_control_characters)]
 """An id a client sends back (a query's, a clip's): no control characters."""
 Name = Annotated[str, Field(min_length=1, max_length=200), AfterValidator(_name)]
 """A name: no control characters, surrounding whitespace stripped, not blank."""
 
 
-def _utc(value: datetime, info: ValidationInfo) -> datetime:
+def _utc(value: datetime) -> datetime:
     """The same instant in UTC (a value without an offset is read as UTC)."""
     if value.tzinfo is None:
         return value.replace(tzinfo=UTC)
     try:
         return value.astimezone(UTC)
     except OverflowError:  # e.g. 0001-01-01T00:00:00+14:00 is a time in 1 BC
-        raise PydanticCustomError(
-            "datetime_out_of_range", "{field} is out of range", {"field": _field(info)}
-        ) from None
+        raise PydanticCustomError("datetime_out_of_range", "is out of range") from None
 
 
 ClientTime = Annotated[datetime, AfterValidator(_utc)]
@@ -105,13 +98,22 @@ def _where(loc: Sequence[int | str]) -> str:
     return out or "the value"
 
 
+_NAMED = {
+    "finite_number": "must be a finite number",
+    "string_unicode": "must be valid Unicode text",  # a lone surrogate (\ud800) in the JSON
+}
+_OURS = ("control_characters", "blank_string", "datetime_out_of_range")
+
+
 def error_reason(error: Mapping[str, Any]) -> str:
-    """The message of one validation error, naming the field where pydantic's does not."""
-    kind = error.get("type")
-    if kind == "finite_number":
-        return f"{_where(error.get('loc', ()))} must be a finite number"
-    if kind == "string_unicode":  # a lone surrogate (\ud800) in the JSON text
-        return f"{_where(error.get('loc', ()))} must be valid Unicode text"
+    """The message of one validation error, naming the field where pydantic's does not
+    ('si_lr must be a finite number', 'name must not contain control characters ...')."""
+    kind = str(error.get("type"))
+    where = _where(error.get("loc", ()))
+    if kind in _NAMED:
+        return f"{where} {_NAMED[kind]}"
+    if kind in _OURS:
+        return f"{where} {error.get('msg')}"
     return str(error.get("msg"))
 
 
@@ -193,6 +195,7 @@ class StudyConfig(Strict):
         if v not in ONLINE_VARIANTS:
             raise ValueError(f"coach_variant must be one of {list(ONLINE_VARIANTS)}")
         return v
+
     clip_ticks: int | None = Field(
         default=_SI.clip_ticks,
         ge=5,
@@ -234,7 +237,9 @@ class StudiesPublic(BaseModel):
 
 
 class JoinRequest(Strict):
-    external_id: Annotated[str, Field(max_length=200), AfterValidator(_plain)] | None = None
+    external_id: (
+        Annotated[str, Field(max_length=200), AfterValidator(no_control_characters)] | None
+    ) = None
     join_key: str | None = Field(
         default=None,
         min_length=22,

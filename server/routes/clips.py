@@ -6,7 +6,7 @@ from fastapi import APIRouter, HTTPException, Request, status
 from fastapi.responses import FileResponse, Response
 
 from server.deps import SettingsDep
-from server.routes.params import shown
+from server.routes.params import PathText, shown
 from server.schemas import ErrorPublic
 from server.security import clip_path
 
@@ -23,7 +23,7 @@ router = APIRouter(tags=["clips"])
         404: {"model": ErrorPublic},
     },
 )
-def get_clip(name: str, request: Request, settings: SettingsDep) -> Response:
+def get_clip(name: PathText, request: Request, settings: SettingsDep) -> Response:
     sha, _, ext = name.partition(".")
     path = clip_path(settings.clip_root, sha) if ext == "mp4" else None
     if path is None or not path.is_file():

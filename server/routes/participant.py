@@ -18,7 +18,7 @@ from server.deps import (
     run_unit,
 )
 from server.models import Study, StudySession
-from server.routes.params import shown
+from server.routes.params import PathText, shown
 from server.schemas import (
     AnswerCreate,
     AnswerPublic,
@@ -46,7 +46,7 @@ ERRORS: dict[int | str, dict[str, object]] = {
     responses={**ERRORS, 200: {"model": JoinPublic, "description": "replayed join (join_key)"}},
 )
 def join(
-    study_id: str, db: SessionDep, response: Response, body: JoinRequest | None = None
+    study_id: PathText, db: SessionDep, response: Response, body: JoinRequest | None = None
 ) -> JoinPublic:
     study = db.get(Study, study_id)
     if study is None:

@@ -9,7 +9,7 @@ from fastapi.responses import Response, StreamingResponse
 
 from server.deps import ResearcherDep, SessionDep
 from server.models import Query, StudySession
-from server.routes.params import shown
+from server.routes.params import PathText, shown
 from server.schemas import ErrorPublic, QueryTruthPublic, SessionPublic, SessionsPublic
 from server.services import plots, research, studies
 
@@ -30,7 +30,7 @@ def _owned_session(db: SessionDep, researcher: ResearcherDep, session_id: str) -
 
 
 @router.get("/studies/{study_id}/sessions", response_model=SessionsPublic, responses=ERRORS)
-def list_sessions(study_id: str, db: SessionDep, researcher: ResearcherDep) -> SessionsPublic:
+def list_sessions(study_id: PathText, db: SessionDep, researcher: ResearcherDep) -> SessionsPublic:
     study = studies.get_owned(db, researcher, study_id)
     if study is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")
@@ -39,7 +39,7 @@ def list_sessions(study_id: str, db: SessionDep, researcher: ResearcherDep) -> S
 
 
 @router.get("/sessions/{session_id}", response_model=SessionPublic, responses=ERRORS)
-def get_session(session_id: str, db: SessionDep, researcher: ResearcherDep) -> SessionPublic:
+def get_session(session_id: PathText, db: SessionDep, researcher: ResearcherDep) -> SessionPublic:
     return research.session_public(_owned_session(db, researcher, session_id))
 
 
@@ -49,7 +49,7 @@ def get_session(session_id: str, db: SessionDep, researcher: ResearcherDep) -> S
     responses=ERRORS,
 )
 def get_truth(
-    session_id: str, query_id: str, db: SessionDep, researcher: ResearcherDep
+    session_id: PathText, query_id: PathText, db: SessionDep, researcher: ResearcherDep
 ) -> QueryTruthPublic:
     """Ground truth of one query (hidden from participants): what a simulated human judges."""
     s = _owned_session(db, researcher, session_id)
@@ -65,7 +65,7 @@ def get_truth(
     responses={200: {"content": {"image/png": {}}, "description": "the plot"}, **ERRORS},
 )
 def session_plot(
-    session_id: str, kind: plots.PlotKind, db: SessionDep, researcher: ResearcherDep
+    session_id: PathText, kind: plots.PlotKind, db: SessionDep, researcher: ResearcherDep
 ) -> Response:
     """Coverage per episode (`coverage`) or SI estimate and error per step (`si`)."""
     s = _owned_session(db, researcher, session_id)
@@ -87,7 +87,7 @@ def session_plot(
     },
 )
 def export(
-    study_id: str,
+    study_id: PathText,
     request: Request,
     db: SessionDep,
     researcher: ResearcherDep,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException, status
 
 from server.deps import ResearcherDep, SessionDep
-from server.routes.params import shown
+from server.routes.params import PathText, shown
 from server.schemas import ErrorPublic, StudiesPublic, StudyCreate, StudyPublic
 from server.services import studies
 
@@ -35,7 +35,7 @@ def list_studies(db: SessionDep, researcher: ResearcherDep) -> StudiesPublic:
 
 
 @router.get("/{study_id}", response_model=StudyPublic, responses=ERRORS)
-def get_study(study_id: str, db: SessionDep, researcher: ResearcherDep) -> StudyPublic:
+def get_study(study_id: PathText, db: SessionDep, researcher: ResearcherDep) -> StudyPublic:
     study = studies.get_owned(db, researcher, study_id)
     if study is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")

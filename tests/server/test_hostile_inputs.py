@@ -5,20 +5,26 @@ query and the study's export (JSON Lines and CSV, read to the end) still work.""
 from __future__ import annotations
 
 import csv
+import importlib
 import io
 import json
+import pkgutil
 import uuid
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta, timezone
 from typing import Any
 
 import pytest
+from fastapi import APIRouter
+from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 from httpx import Response
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
+import server.routes
 from server.models import Answer
+from server.schemas import no_control_characters
 from server.services.research import csv_cell
 from tests.support.server import Workers, feedback_study, preference_study
 
@@ -134,7 +140,29 @@ def test_control_characters_in_path_parameters(world: World) -> None:
         r = c.request(method, url, headers=headers, json={} if method == "POST" else None)
         _field_named(r, ["path", name], name, "control characters")
         world.healthy()
+        if headers:  # without its token, a request is refused for that first
+            assert c.request(method, url).status_code == 401
     assert c.get("/api/v1/session", headers=me).status_code == 200
+
+
+def test_every_path_parameter_is_checked() -> None:
+    """Each text path parameter of every router in server.routes is a PathText (a Literal
+    such as the plot kind takes only its own values). The pages' /join/{study_id} only
+    serves the participant page, which reads the id through the API."""
+    checked = 0
+    for info in pkgutil.iter_modules(server.routes.__path__):
+        router = getattr(importlib.import_module(f"server.routes.{info.name}"), "router", None)
+        if not isinstance(router, APIRouter) or info.name == "pages":
+            continue
+        for route in router.routes:
+            assert isinstance(route, APIRoute)
+            for param in route.dependant.path_params:
+                if param.field_info.annotation is not str:
+                    continue
+                funcs = [getattr(m, "func", None) for m in param.field_info.metadata]
+                assert no_control_characters in funcs, (route.path, param.name)
+                checked += 1
+    assert checked >= 8
 
 
 def test_control_characters_in_bodies(world: World) -> None:

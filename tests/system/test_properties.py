@@ -17,7 +17,7 @@ from core.sysid.losses import (
     nway_preference_loss,
     soft_preference_loss,
 )
-from server.schemas import AnswerCreate
+from server.schemas import AnswerCreate, unstorable_char
 from server.services.participation import AnswerRejected, _parse
 
 ANY_JSON = st.recursive(
@@ -72,7 +72,9 @@ def test_exactly_one_of_feedback_or_preference(
         body["preference"] = {"kind": kind, **({"clip_id": clip} if clip is not None else {})}
     if extra:
         body["surprise"] = 1
-    pref_ok = (kind in ("tie", "cant_tell") and clip is None) or (kind == "choice" and bool(clip))
+    # A clip id is an id: any text but control characters (NUL included).
+    clip_ok = bool(clip) and unstorable_char(clip or "") is None
+    pref_ok = (kind in ("tie", "cant_tell") and clip is None) or (kind == "choice" and clip_ok)
     valid = not extra and (
         (feedback is not None and kind is None) or (feedback is None and pref_ok)
     )
