@@ -78,6 +78,9 @@ def test_serve_feedback_and_preference_studies_through_http(quick_models: Path) 
                 "mode": "preference",
                 "budget": 8,
                 "sampling": "belief",
+                # The quick SI is small and barely trained: Eq 2 over the shown pair (the
+                # default update) moves it ~0.3 mm an answer at the full models' lr 0.1.
+                "si_lr": 0.5,
                 "true_phi": {"kind": "fixed", "value": TRUE_PHI},
                 "seed": 1,
             }
