@@ -20,8 +20,7 @@ from pydantic_core import PydanticCustomError
 
 from core.planner.abstract_env import AbstractEnvConfig
 from core.planner.coach import DEFAULT_ONLINE_VARIANT, ONLINE_VARIANTS, CoachConfig
-from core.sysid.finetune import FinetuneConfig, Sampling
-from core.sysid.training import FinetuneLoss
+from core.sysid.config import FinetuneConfig, FinetuneLoss, Sampling
 from core.types import Task
 from server.statuses import AnswerKind, NextStatus, QueryKind, SessionStatus
 

@@ -4,20 +4,18 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import torch
 from numpy.typing import ArrayLike
 
+from core.sysid.config import FinetuneLoss
 from core.sysid.losses import (
     cross_entropy_preference_loss,
     nway_preference_loss,
     soft_preference_loss,
 )
 from core.sysid.models import OSIModel, SIModel, as_tensor
-
-FinetuneLoss = Literal["soft", "ce"]
 
 
 @dataclass(frozen=True)
