@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session
 from server.bootstrap import researcher_for_token
 from server.db import WriterBusy
 from server.models import Researcher, StudySession
+from server.routes.params import shown
 from server.security import hash_token, looks_like_token, token_matches
 from server.settings import Settings
 
@@ -47,10 +48,11 @@ async def reject_undeclared_query(request: Request) -> None:
     unknown = sorted(set(request.query_params) - declared)
     if unknown:
         takes = ", ".join(sorted(declared)) or "none"
+        named = ", ".join(shown(name) for name in unknown[:5])
+        more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
         raise HTTPException(
             status.HTTP_400_BAD_REQUEST,
-            f"unknown query parameter(s) {', '.join(map(repr, unknown))}; "
-            f"this route takes: {takes}",
+            f"unknown query parameter(s) {named}{more}; this route takes: {takes}",
         )
 
 

@@ -44,6 +44,7 @@ def test_phi_checks_are_the_scene_ranges() -> None:
 def test_wipe_meter_averages_band_over_ticks_and_press_over_contact() -> None:
     env = make_env("wipe")
     nominal = nominal_press_force(env)
+    assert nominal is not None
     assert nominal == pytest.approx(8.3)  # the calibrated mark (core/tasks/wipe.py)
     meter = WipeClipMeter(env)
     # Three ticks: descending (no contact), fully in band at the nominal force, then half
