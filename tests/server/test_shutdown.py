@@ -52,13 +52,13 @@ def _alive(pid: int) -> bool:
 @pytest.mark.parametrize(
     ("sig", "when"),
     [
-        (signal.SIGTERM, "right after start"),
-        (signal.SIGTERM, "workers loading"),
-        (signal.SIGTERM, "workers idle"),
-        (signal.SIGINT, "workers idle"),  # Ctrl-C: the path SIGTERM now shares
+        pytest.param(signal.SIGTERM, "right after start", id="TERM-at-start"),
+        pytest.param(signal.SIGTERM, "workers loading", id="TERM-workers-loading"),
+        pytest.param(signal.SIGTERM, "workers idle", id="TERM-workers-idle"),
+        pytest.param(signal.SIGINT, "workers idle", id="INT-workers-idle"),  # Ctrl-C
     ],
 )
-def test_sigterm_stops_the_server_and_its_render_workers(
+def test_term_and_ctrl_c_stop_the_server_and_its_render_workers(
     tmp_path: Path, sig: signal.Signals, when: str
 ) -> None:
     port = free_port()
