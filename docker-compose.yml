@@ -1,7 +1,8 @@
 # CoachLab at scale: one API server, one worker of each kind, PostgreSQL 15.
 # Clips live on a shared volume (content-addressed); everything else in PostgreSQL.
 # The image is built from the repository (a Dockerfile installing `pip install -e .`
-# with Mesa EGL); set COACHLAB_RESEARCHER_TOKEN and POSTGRES_PASSWORD in .env.
+# with Mesa EGL); set COACHLAB_RESEARCHER_TOKEN (32+ characters, 10+ different: e.g.
+# `python -c 'import secrets; print(secrets.token_urlsafe(32))'`) and POSTGRES_PASSWORD in .env.
 x-coachlab-env: &coachlab-env
   COACHLAB_ENVIRONMENT: production
   COACHLAB_DATABASE_URL: postgresql+psycopg://coachlab:${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD}@postgres:5432/coachlab
