@@ -53,12 +53,22 @@ def _join(client: TestClient, study: str) -> dict[str, str]:
     return {"Authorization": f"Bearer {r.json()['token']}"}
 
 
+def _join_new_study(client: TestClient, researcher: dict[str, str]) -> dict[str, str]:
+    """A participant's headers, joined to a new feedback study."""
+    study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()
+    return _join(client, study["id"])
+
+
+def _versions(db: Session, answer_id: str) -> list[ModelVersion]:
+    """The model versions the update of `answer_id` made."""
+    return list(db.scalars(select(ModelVersion).where(ModelVersion.answer_id == answer_id)))
+
+
 @pytest.fixture
 def open_query(
     client: TestClient, researcher: dict[str, str], workers: Workers
 ) -> tuple[dict[str, str], str]:
-    study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()
-    me = _join(client, study["id"])
+    me = _join_new_study(client, researcher)
     workers.drain()
     r = client.get("/api/v1/session/next", headers=me)
     assert r.status_code == 200
@@ -182,7 +192,9 @@ def _probe_key(name: object) -> JobKey:
     return JobKey.answer(f"probe-{name}")
 
 
-def _session_id(client: TestClient, me: dict[str, str]) -> str:
+def _new_session(client: TestClient, researcher: dict[str, str]) -> str:
+    """The id of a session in a new feedback study."""
+    me = _join_new_study(client, researcher)
     sid: str = client.get("/api/v1/session", headers=me).json()["session_id"]
     return sid
 
@@ -190,8 +202,7 @@ def _session_id(client: TestClient, me: dict[str, str]) -> str:
 def test_claims_are_atomic_under_concurrency(
     client: TestClient, researcher: dict[str, str], factory: sessionmaker[Session]
 ) -> None:
-    study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()
-    sid = _session_id(client, _join(client, study["id"]))
+    sid = _new_session(client, researcher)
     with transaction(factory) as db:
         for i in range(40):
             jobs.enqueue(db, "probe", sid, _probe_key(i), {})
@@ -221,8 +232,7 @@ def test_skip_locked_claims_different_jobs(
 ) -> None:
     if settings.is_sqlite:
         pytest.skip("SQLite serialises claims with BEGIN IMMEDIATE; SKIP LOCKED is PostgreSQL")
-    study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()
-    sid = _session_id(client, _join(client, study["id"]))
+    sid = _new_session(client, researcher)
     with transaction(factory) as db:
         for i in range(3):
             jobs.enqueue(db, "probe", sid, _probe_key(i), {})
@@ -256,8 +266,7 @@ def test_redelivered_update_is_applied_once(
     workers.drain()
     assert _count(factory, ModelVersion) == versions
     with factory() as db:
-        mv = db.scalars(select(ModelVersion).where(ModelVersion.answer_id == body["answer_id"]))
-        assert len(mv.all()) == 1
+        assert len(_versions(db, body["answer_id"])) == 1
 
 
 def test_update_crash_rolls_back_and_resumes(
@@ -285,17 +294,11 @@ def test_update_crash_rolls_back_and_resumes(
     with factory() as db:
         job = db.scalar(select(Job).where(Job.dedupe_key == f"answer:{body['answer_id']}"))
         assert job is not None and job.status == JobStatus.QUEUED and job.attempts == 1
-        assert (
-            db.scalar(select(ModelVersion).where(ModelVersion.answer_id == body["answer_id"]))
-            is None
-        )
+        assert _versions(db, body["answer_id"]) == []
     monkeypatch.setattr(coach_updates, "coach_job", real)
     workers.drain()
     with factory() as db:
-        applied = db.scalars(
-            select(ModelVersion).where(ModelVersion.answer_id == body["answer_id"])
-        )
-        assert len(applied.all()) == 1
+        assert len(_versions(db, body["answer_id"])) == 1
         a = db.get(Answer, body["answer_id"])
         assert a is not None and a.applied_at is not None
     nxt = client.get("/api/v1/session/next", headers=me).json()
@@ -308,8 +311,7 @@ def test_render_lease_expires_for_a_dead_worker_only(
     factory: sessionmaker[Session],
     settings: Settings,
 ) -> None:
-    study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()
-    sid = _session_id(client, _join(client, study["id"]))
+    sid = _new_session(client, researcher)
     with transaction(factory) as db:
         jobs.enqueue(db, "probe", sid, _probe_key("dead"), {})
         jobs.enqueue(db, "probe", sid, _probe_key("live"), {})
