@@ -21,12 +21,16 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from core.envs import TaskEnv
 from core.experiments.sysid_common import (
+    SessionWorld,
+    SysidModels,
     draw_truths,
     experiment_models,
     make_world,
@@ -51,6 +55,62 @@ TEACHERS: dict[str, Callable[[float], PreferenceTeacher]] = {
 the visible-outcome teacher."""
 
 
+@dataclass
+class Worlds:
+    """One task's held-out sessions (Fig 5's protocol): models, env, truths and worlds."""
+
+    models: SysidModels
+    env: TaskEnv
+    worlds: list[SessionWorld]
+    setup: dict[str, Any]
+
+
+def prepare_worlds(task: str, quick: bool, seed: int, sessions: int) -> Worlds:
+    """`sessions` worlds with truths drawn from Φ's range (seed + 7), each with its own
+    slices and held-out rollouts (seed + 8), as every Fig 5 level sees them."""
+    models = experiment_models(task, quick, seed)
+    c = models.candidates
+    env = make_env(task)
+    truth_seed = seed + 7
+    phis = draw_truths(c, sessions, np.random.default_rng(truth_seed))
+    rng = np.random.default_rng(seed + 8)
+    worlds = [make_world(env, models, phi, rng) for phi in phis]
+    setup = {
+        "truths": [round(p, 6) for p in phis],
+        "truth_seed": truth_seed,
+        "world_rng_seed": seed + 8,
+        "session_seeds": [w.session_seed for w in worlds],
+        "floor": float(np.mean([nearest_candidate_error(c, p) for p in phis])),
+        "models": models.source,
+    }
+    return Worlds(models, env, worlds, setup)
+
+
+def run_sessions(
+    w: Worlds, teacher: PreferenceTeacher, steps: int, cfg: FinetuneConfig
+) -> dict[str, np.ndarray]:
+    """{"heldout"|"own"|"mode": (sessions, steps + 1) errors} of Alg 2 from the pretrained
+    SI in every world (step 0 = pretrained), each session from its own seed."""
+    c = w.models.candidates
+    sessions = len(w.worlds)
+    errs = {k: np.zeros((sessions, steps + 1)) for k in ("heldout", "own", "mode")}
+    for j, world in enumerate(w.worlds):
+        session = PreferenceSession(
+            copy.deepcopy(w.models.si), c, w.env, w.models.controller, world.phi, world.slices, cfg
+        )
+        srng = np.random.default_rng(world.session_seed)
+        for k in range(steps + 1):
+            if k:
+                session.step(teacher, srng)
+            sc = score(session.model, c, world)
+            errs["heldout"][j, k], errs["own"][j, k], errs["mode"][j, k] = (
+                sc.heldout,
+                sc.own,
+                sc.heldout_mode,
+            )
+    return errs
+
+
 def session_errors(
     task: str,
     quick: bool,
@@ -61,42 +121,12 @@ def session_errors(
     family: str = "perfect",
 ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
     """{level: {"heldout"|"own"|"mode": (sessions, steps + 1) errors}} and the setup."""
-    models = experiment_models(task, quick, seed)
-    c = models.candidates
-    env = make_env(task)
-    truth_seed = seed + 7
-    phis = draw_truths(c, sessions, np.random.default_rng(truth_seed))
-    rng = np.random.default_rng(seed + 8)
-    worlds = [make_world(env, models, phi, rng) for phi in phis]
-    out: dict[str, dict[str, np.ndarray]] = {}
-    for wrong in WRONG_LEVELS:
-        teacher: PreferenceTeacher = TEACHERS[family](wrong)
-        errs = {k: np.zeros((sessions, steps + 1)) for k in ("heldout", "own", "mode")}
-        for j, world in enumerate(worlds):
-            session = PreferenceSession(
-                copy.deepcopy(models.si), c, env, models.controller, world.phi, world.slices, cfg
-            )
-            srng = np.random.default_rng(world.session_seed)
-            for k in range(steps + 1):
-                if k:
-                    session.step(teacher, srng)
-                sc = score(session.model, c, world)
-                errs["heldout"][j, k], errs["own"][j, k], errs["mode"][j, k] = (
-                    sc.heldout,
-                    sc.own,
-                    sc.heldout_mode,
-                )
-        out[str(wrong)] = errs
-    env.close()
-    setup = {
-        "truths": [round(p, 6) for p in phis],
-        "truth_seed": truth_seed,
-        "world_rng_seed": seed + 8,
-        "session_seeds": [w.session_seed for w in worlds],
-        "floor": float(np.mean([nearest_candidate_error(c, p) for p in phis])),
-        "models": models.source,
+    w = prepare_worlds(task, quick, seed, sessions)
+    out = {
+        str(wrong): run_sessions(w, TEACHERS[family](wrong), steps, cfg) for wrong in WRONG_LEVELS
     }
-    return out, setup
+    w.env.close()
+    return out, w.setup
 
 
 def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[str, Any]:

@@ -7,7 +7,7 @@ from typing import Literal
 
 FinetuneLoss = Literal["soft", "ce"]
 """'soft': the paper's Eq 2 (N = 2) / Eq 3 (N > 2); 'ce': the standard cross-entropy ablation."""
-Sampling = Literal["uniform", "belief"]
+Sampling = Literal["uniform", "belief", "infogain"]
 Trainable = Literal["all", "head"]
 
 
@@ -49,7 +49,9 @@ class FinetuneConfig:
     """Which of SI's weights a preference moves: 'all', or only the output layer
     ('head'), whose change shifts the belief alike on every slice of the world."""
     sampling: Sampling = "uniform"
-    """'uniform': φ_i drawn uniformly from Φ (Alg 2); 'belief': from the current SI belief."""
+    """'uniform': φ_i drawn uniformly from Φ (Alg 2); 'belief': from the current SI belief;
+    'infogain': the N-tuple of largest expected information gain about φ under SI's
+    belief and the participant's fitted answer model (`core.sysid.queries`)."""
     clip_ticks: int | None = None
     """Override of every clip's length in ticks (short clips in tests); None: the task
     table's clip rules (`TASKS[task].clip_ticks` and its meter), as people see them."""
@@ -67,7 +69,9 @@ class FinetuneConfig:
             raise ValueError(f"loss must be 'soft' or 'ce', got {self.loss!r}")
         if self.trainable not in ("all", "head"):
             raise ValueError(f"trainable must be 'all' or 'head', got {self.trainable!r}")
-        if self.sampling not in ("uniform", "belief"):
-            raise ValueError(f"sampling must be 'uniform' or 'belief', got {self.sampling!r}")
+        if self.sampling not in ("uniform", "belief", "infogain"):
+            raise ValueError(
+                f"sampling must be 'uniform', 'belief' or 'infogain', got {self.sampling!r}"
+            )
         if self.clip_ticks is not None and self.clip_ticks < 1:
             raise ValueError(f"clip_ticks must be >= 1 or None, got {self.clip_ticks}")

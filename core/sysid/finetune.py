@@ -29,6 +29,7 @@ from core.humans.outcomes import ClipOutcome
 from core.policy.controller import LowLevelController
 from core.sysid.config import FinetuneConfig, FinetuneLoss, Trainable
 from core.sysid.models import SIModel
+from core.sysid.queries import AnswerModelFit, select_query
 from core.sysid.training import finetune_step
 from core.tasks.candidates import CandidateSet
 from core.types import FloatArray
@@ -149,6 +150,8 @@ class PreferenceSession:
     slices: FloatArray
     cfg: FinetuneConfig = field(default_factory=FinetuneConfig)
     history: list[StepRecord] = field(default_factory=list)
+    answer_fit: AnswerModelFit = field(default_factory=AnswerModelFit)
+    """The teacher's answer model as fitted from this session's answers so far."""
 
     def __post_init__(self) -> None:
         if len(self.candidates) != self.model.num_candidates:
@@ -172,12 +175,16 @@ class PreferenceSession:
             return self.model.session_distribution(self.slices)[0].double().numpy()
 
     def propose(self, rng: np.random.Generator) -> list[int]:
-        """Alg 2 line 2: N distinct candidate indices, uniformly or from the belief."""
-        k, n = len(self.candidates), self.cfg.num_shown
-        if self.cfg.sampling == "uniform":
-            return [int(i) for i in rng.choice(k, size=n, replace=False)]
-        probs = self.belief() + 1e-6
-        return [int(i) for i in rng.choice(k, size=n, replace=False, p=probs / probs.sum())]
+        """Alg 2 line 2: N distinct candidate indices (`core.sysid.queries.select_query`:
+        uniformly, from the belief, or by information gain)."""
+        return select_query(
+            self.belief(),
+            self.candidates.values,
+            self.cfg.num_shown,
+            self.cfg.sampling,
+            rng,
+            self.answer_fit.model(),
+        )
 
     def run_clips(self, shown: Sequence[int], seed: int) -> list[ClipOutcome]:
         """Alg 2 line 2-3: one clip per shown candidate, all from the same start (seed)."""
@@ -203,6 +210,7 @@ class PreferenceSession:
         outcomes = self.run_clips(shown, clip_seed) if teacher.needs_clips else []
         truth = QueryTruth(tuple(float(self.candidates.values[i]) for i in shown), self.true_phi)
         answer = teacher.prefer(outcomes, rng, truth)
+        self.answer_fit.update(self.belief(), self.candidates.values, shown, answer)
         loss = apply_preference(
             self.model,
             self.slices,

@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session
 from core.humans.base import PreferenceAnswer
 from core.sysid.finetune import apply_preference
 from core.sysid.models import SIModel
+from core.sysid.queries import AnswerModelFit, select_query
 from core.sysid.slices import slice_dim
 from core.tasks.candidates import CandidateSet
 from core.types import check_task
@@ -95,7 +96,7 @@ def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -
     if index >= stream_budget(cfg.mode, QueryKind.PREFERENCE, cfg.budget):
         return None
     rng = np.random.default_rng([session.seed, 13, index])
-    shown = _shown(cfg, mv, rng)
+    shown = _shown(db, session, cfg, mv, rng)
     payload = PreferencePayload(
         index=index,
         n=cfg.n_way,
@@ -120,13 +121,46 @@ def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -
     return q
 
 
-def _shown(cfg: StudyConfig, mv: ModelVersion, rng: np.random.Generator) -> list[int]:
-    """The N candidates a query shows: uniformly, or drawn from `mv`'s belief."""
-    k = len(candidate_values(cfg))
-    if cfg.sampling == "uniform":
-        return [int(i) for i in rng.choice(k, size=cfg.n_way, replace=False)]
-    probs = np.asarray(SIParams.model_validate(mv.params).belief) + 1e-6
-    return [int(i) for i in rng.choice(k, size=cfg.n_way, replace=False, p=probs / probs.sum())]
+def _shown(
+    db: Session, session: StudySession, cfg: StudyConfig, mv: ModelVersion, rng: np.random.Generator
+) -> list[int]:
+    """The N candidates a query shows: core's `select_query` (uniform, from `mv`'s belief,
+    or by information gain under the participant's answer model fitted so far), the same
+    function an experiment's `PreferenceSession.propose` calls."""
+    values = candidate_values(cfg)
+    belief = np.asarray(SIParams.model_validate(mv.params).belief)
+    fit = _answer_fit(db, session, values) if cfg.sampling == "infogain" else None
+    return select_query(
+        belief, values, cfg.n_way, cfg.sampling, rng, fit.model() if fit is not None else None
+    )
+
+
+def _answer_fit(db: Session, session: StudySession, values: list[float]) -> AnswerModelFit:
+    """The participant's answer model refitted from the session's answered preference
+    queries, in order, each under the belief of the SI version that proposed it."""
+    fit = AnswerModelFit()
+    rows = db.execute(
+        select(Query, Answer)
+        .join(Answer, Answer.query_id == Query.id)
+        .where(Query.session_id == session.id, Query.kind == QueryKind.PREFERENCE)
+        .order_by(Query.seq)
+    ).all()
+    for q, a in rows:
+        asked = db.get(ModelVersion, q.model_version_id) if q.model_version_id else None
+        if asked is None:
+            continue
+        belief = np.asarray(SIParams.model_validate(asked.params).belief)
+        shown = PreferenceTruth.model_validate(q.truth).shown
+        fit.update(belief, values, shown, _preference_answer(a))
+    return fit
+
+
+def _preference_answer(answer: Answer) -> PreferenceAnswer:
+    return (
+        PreferenceAnswer.choose(answer.choice)
+        if answer.kind == AnswerKind.CHOICE and answer.choice is not None
+        else PreferenceAnswer("tie" if answer.kind == AnswerKind.TIE else "cant_tell")
+    )
 
 
 def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> None:
@@ -210,11 +244,7 @@ def _fine_tune(
     """`apply_preference` for `answer` on the query that showed `shown`: its loss, or None
     when the answer left the weights as they were."""
     cfg = study_config(session.study)
-    pa = (
-        PreferenceAnswer.choose(answer.choice)
-        if answer.kind == AnswerKind.CHOICE and answer.choice is not None
-        else PreferenceAnswer("tie" if answer.kind == AnswerKind.TIE else "cant_tell")
-    )
+    pa = _preference_answer(answer)
     # As core's PreferenceSession: update on the session's own slices (its probe rollout in
     # the true env), the same slices its estimate is read from.
     assert session.probe_slices is not None
