@@ -86,6 +86,14 @@ def _probe(db: Session, sid: str) -> int:
     return job.id
 
 
+def _job(factory: sessionmaker[Session], job_id: int) -> Job:
+    """The job as it stands now, read in a session of its own."""
+    with factory() as db:
+        job = db.get(Job, job_id)
+        assert job is not None
+        return job
+
+
 def _backdate(factory: sessionmaker[Session], job_id: int) -> None:
     """Let the job's wait run out now (instead of sleeping through it)."""
     with transaction(factory) as db:
@@ -126,10 +134,8 @@ def test_a_failing_job_waits_out_its_backoff_and_cool_down(
             assert attempt() is None, "claimed during its backoff / cool-down (or for good)"
             if (r, n) != (1, 2):
                 _backdate(factory, jid)
-    with factory() as db:
-        job = db.get(Job, jid)
-        assert job is not None
-        assert job.status == JobStatus.FAILED and job.retry_at is None and job.attempts == 6
+    job = _job(factory, jid)
+    assert job.status == JobStatus.FAILED and job.retry_at is None and job.attempts == 6
     assert statuses == [
         JobStatus.QUEUED,
         JobStatus.QUEUED,
@@ -145,9 +151,8 @@ def test_a_failing_job_waits_out_its_backoff_and_cool_down(
         job = jobs.claim(db, "probe", "w", 60.0)
         assert job is not None and job.id == jid and job.attempts == 1
         jobs.finish(job)
-    with factory() as db:
-        job = db.get(Job, jid)
-        assert job is not None and job.status == JobStatus.DONE and job.error is None
+    job = _job(factory, jid)
+    assert job.status == JobStatus.DONE and job.error is None
 
 
 def test_fail_leaves_a_job_another_worker_holds(
@@ -161,9 +166,8 @@ def test_fail_leaves_a_job_another_worker_holds(
         db.execute(update(Job).where(Job.id == jid).values(claimed_by="new"))
     with transaction(factory) as db:
         jobs.fail(db, jid, TRACEBACK, "old")
-    with factory() as db:
-        job = db.get(Job, jid)
-        assert job is not None and job.status == JobStatus.RUNNING and job.error is None
+    job = _job(factory, jid)
+    assert job.status == JobStatus.RUNNING and job.error is None
 
 
 def test_stalls_name_only_what_the_next_query_waits_for(
