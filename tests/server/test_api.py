@@ -12,7 +12,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.models import Answer, Job, ModelVersion
-from tests.support.server import Workers, feedback_study, preference_study
+from tests.support.server import Workers, feedback_study, post_answer, preference_study
 
 
 def _counts(factory: sessionmaker[Session]) -> tuple[int, int, int]:
@@ -129,11 +129,7 @@ def test_feedback_session_bad_input_and_export(
 
     for _ in range(2):
         q = _next(client, me, workers)
-        r = client.post(
-            "/api/v1/session/answers",
-            headers=me,
-            json={"answer_id": uuid.uuid4().hex, "query_id": q["id"], "feedback": 1},
-        )
+        r = post_answer(client, me, q["id"], feedback=1)
         assert r.status_code == 201
     workers.drain()
     r = client.get("/api/v1/session/next", headers=me)
@@ -171,33 +167,14 @@ def test_preference_session(
     assert (
         client.get(f"/api/v1/sessions/{sid}/queries/{q['id']}/truth", headers=me).status_code == 401
     )
-    r = client.post(
-        "/api/v1/session/answers",
-        headers=me,
-        json={
-            "answer_id": uuid.uuid4().hex,
-            "query_id": q["id"],
-            "preference": {"kind": "choice", "clip_id": "not-in-query"},
-        },
-    )
+    r = post_answer(client, me, q["id"], preference={"kind": "choice", "clip_id": "not-in-query"})
     assert r.status_code == 422 and "is not in query" in r.json()["detail"]
-    r = client.post(
-        "/api/v1/session/answers",
-        headers=me,
-        json={
-            "answer_id": uuid.uuid4().hex,
-            "query_id": q["id"],
-            "preference": {"kind": "choice", "clip_id": q["clips"][1]["id"]},
-        },
-    )
+    choice = {"kind": "choice", "clip_id": q["clips"][1]["id"]}
+    r = post_answer(client, me, q["id"], preference=choice)
     assert r.status_code == 201 and r.json()["choice"] == 1
     q2 = _next(client, me, workers)
     assert q2["model_version"] == 1
-    r = client.post(
-        "/api/v1/session/answers",
-        headers=me,
-        json={"answer_id": uuid.uuid4().hex, "query_id": q2["id"], "preference": {"kind": "tie"}},
-    )
+    r = post_answer(client, me, q2["id"], preference={"kind": "tie"})
     assert r.status_code == 201
     workers.drain()
     info = client.get(f"/api/v1/sessions/{sid}", headers=researcher).json()

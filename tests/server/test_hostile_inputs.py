@@ -26,7 +26,7 @@ import server.routes
 from server.models import Answer
 from server.schemas import no_control_characters
 from server.services.research import csv_cell
-from tests.support.server import Workers, feedback_study, preference_study
+from tests.support.server import Workers, feedback_study, post_answer, preference_study
 
 NUL = "\u0000"
 
@@ -390,15 +390,7 @@ def test_preference_answers_with_hostile_clip_ids(
     workers.drain()
     q = client.get("/api/v1/session/next", headers=me).json()["query"]
     for clip_id in (f"{q['clips'][0]['id']}{NUL}", "x" * 65):
-        r = client.post(
-            "/api/v1/session/answers",
-            headers=me,
-            json={
-                "answer_id": uuid.uuid4().hex,
-                "query_id": q["id"],
-                "preference": {"kind": "choice", "clip_id": clip_id},
-            },
-        )
+        r = post_answer(client, me, q["id"], preference={"kind": "choice", "clip_id": clip_id})
         detail = _refused(r)
         assert isinstance(detail, list) and detail[0]["loc"][:3] == [
             "body",

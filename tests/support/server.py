@@ -17,6 +17,7 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from httpx import Response
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.app import create_app
@@ -63,15 +64,20 @@ def database_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str
     yield from pg_database(request.getfixturevalue("pg_server"))
 
 
-@pytest.fixture
-def settings(tmp_path: Path, database_url: str) -> Settings:
+def make_settings(root: Path, database_url: str) -> Settings:
+    """Test settings with the data and models under `root`."""
     return Settings(
         environment="test",
         database_url=database_url,
-        data_dir=tmp_path / "data",
-        models_dir=tmp_path / "models",
+        data_dir=root / "data",
+        models_dir=root / "models",
         researcher_token=TOKEN,
     )
+
+
+@pytest.fixture
+def settings(tmp_path: Path, database_url: str) -> Settings:
+    return make_settings(tmp_path, database_url)
 
 
 @pytest.fixture
@@ -116,6 +122,12 @@ class Workers:
 @pytest.fixture
 def workers(settings: Settings, factory: sessionmaker[Session]) -> Workers:
     return Workers(settings, factory)
+
+
+def post_answer(client: TestClient, me: dict[str, str], query_id: str, **answer: Any) -> Response:
+    """POST participant `me`'s answer `answer` to `query_id`, under a fresh answer id."""
+    body = {"answer_id": uuid.uuid4().hex, "query_id": query_id, **answer}
+    return client.post("/api/v1/session/answers", headers=me, json=body)
 
 
 def feedback_study(**over: Any) -> dict[str, Any]:

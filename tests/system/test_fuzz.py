@@ -34,6 +34,7 @@ from tests.support.server import (  # noqa: E402
     BACKENDS,
     TOKEN,
     Workers,
+    make_settings,
     pg_database,
     preference_study,
 )
@@ -59,20 +60,10 @@ class Current:
         await self.app(scope, receive, send)
 
 
-def _settings(root: Path, database_url: str) -> Settings:
-    return Settings(
-        environment="test",
-        database_url=database_url,
-        data_dir=root / "data",
-        models_dir=root / "models",
-        researcher_token=TOKEN,
-    )
-
-
 _SCHEMA_ROOT = tempfile.TemporaryDirectory(prefix="coachlab-fuzz-schema-")
 # The schema is the same on every backend; this app only serves /openapi.json.
 APP = Current(
-    create_app(_settings(Path(_SCHEMA_ROOT.name), f"sqlite:///{_SCHEMA_ROOT.name}/schema.db"))
+    create_app(make_settings(Path(_SCHEMA_ROOT.name), f"sqlite:///{_SCHEMA_ROOT.name}/schema.db"))
 )
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
 # Explicitly (they are the defaults): NUL bytes and any UTF-8 text in generated strings.
@@ -115,7 +106,7 @@ def world(request: pytest.FixtureRequest) -> Iterator[World]:
         tempfile.TemporaryDirectory(prefix="coachlab-fuzz-") as tmp,
         _database(request.param, Path(tmp), request) as url,
     ):
-        cfg = _settings(Path(tmp), url)
+        cfg = make_settings(Path(tmp), url)
         migrate(cfg)
         engine = make_engine(cfg)
         factory = make_session_factory(engine)
