@@ -59,7 +59,7 @@ def _join_new_study(client: TestClient, researcher: dict[str, str]) -> dict[str,
     return _join(client, study["id"])
 
 
-def _versions(db: Session, answer_id: str) -> list[ModelVersion]:
+def _versions(db: Session, answer_id: object) -> list[ModelVersion]:
     """The model versions the update of `answer_id` made."""
     return list(db.scalars(select(ModelVersion).where(ModelVersion.answer_id == answer_id)))
 
