@@ -10,6 +10,7 @@ import pytest
 from bench.render import clip_cpu_ms
 from bench.render_clips import benchmark_render
 from coachlab.cli import main
+from core.tasks.wipe import WIPE_CLIP_TICKS
 
 SIZE_KEYS = {"renderer_open_s", "render_fps", "encode_fps", "clip_3s_s"}
 QUERY_KEYS = {"feedback_step_s", "feedback_step_ticks", "preference_2_s", "preference_2_frames"}
@@ -36,9 +37,10 @@ def test_bench_render_writes_json(tmp_path: Path) -> None:
     assert set(small) == SIZE_KEYS | QUERY_KEYS and set(large) == SIZE_KEYS
     assert all(small[k] > 0 for k in SIZE_KEYS | {"feedback_step_s", "preference_2_s"})
     assert all(large[k] > 0 for k in SIZE_KEYS)
-    # One 4x4 cell slid (a step of ~10-25 ticks); two 40-tick wipe clips at 20 fps.
+    # One 4x4 cell slid (a step of ~10-25 ticks); two wipe clips of the task table's
+    # length at 20 fps: the start frame and one a tick.
     assert 5 <= small["feedback_step_ticks"] < 60
-    assert small["preference_2_frames"] == [41, 41]
+    assert small["preference_2_frames"] == [WIPE_CLIP_TICKS + 1] * 2
     cpu = result["clip_cpu_ms"]
     assert set(cpu) == {"size", "controller", "preference_clip_ms", "feedback_branch_ms"}
     assert cpu["size"] == [320, 240] and isinstance(cpu["controller"], str)
