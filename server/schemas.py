@@ -169,7 +169,9 @@ class StudyConfig(Strict):
     loss: FinetuneLoss = _SI.loss
     # Not core's 'uniform' (Alg 2 as written): mostly-wrong uniform pairs pull SI's mass
     # away from the truth, so the experiments, and the server, draw pairs from the belief
-    # (docs/learning.md, "Candidate sampling").
+    # (docs/learning.md, "Candidate sampling"). 'infogain' (the tuple of largest expected
+    # information gain, core.sysid.queries) measured level with it overall, so the
+    # default stays 'belief' (docs/learning.md, "Which candidates to ask about").
     sampling: Sampling = "belief"
     si_lr: float = Field(default=_SI.lr, gt=0, le=10)
     si_max_grad_norm: float | None = Field(
