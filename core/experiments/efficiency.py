@@ -408,6 +408,9 @@ def run(
         summary["executed"] = _executed_section(cfg, rows_out)
     for name, runner in SECTIONS.items():
         summary[name] = runner(cfg, out)
+    from core.experiments.efficiency_sysid import section as sysid_section
+
+    summary["sysid"] = sysid_section(out, quick, seed)  # core/experiments/efficiency_sysid.py
     summary["wall_s"] = time.perf_counter() - t0
     for g, entries in summary["coach"].items():
         x_max = (

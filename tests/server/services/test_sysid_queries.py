@@ -1,0 +1,48 @@
+"""The server proposes preference queries with core's `select_query`, as the experiments do."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from core.humans.base import PreferenceAnswer
+from core.sysid.config import Sampling
+from core.sysid.queries import AnswerModelFit, select_query
+from server.schemas import StudyConfig
+from server.services import sysid_updates
+
+
+@pytest.mark.parametrize("sampling", ["uniform", "belief", "infogain"])
+@pytest.mark.parametrize("n_way", [2, 3])
+def test_server_asks_what_core_asks(
+    monkeypatch: pytest.MonkeyPatch, sampling: Sampling, n_way: int
+) -> None:
+    cfg = StudyConfig(task="wipe", mode="preference", sampling=sampling, n_way=n_way)
+    values = sysid_updates.candidate_values(cfg)
+    belief = np.exp(-0.5 * ((np.arange(len(values)) - 6.3) / 1.2) ** 2)
+    belief /= belief.sum()
+    fit = AnswerModelFit()
+    fit.update(belief, values, [5, 7], PreferenceAnswer.choose(0))
+    fit.update(belief, values, [5, 7], PreferenceAnswer.tie())
+    calls: list[Any] = []
+
+    def fake_fit(db: Any, session: Any, vals: list[float]) -> AnswerModelFit:
+        calls.append(vals)
+        return fit
+
+    monkeypatch.setattr(sysid_updates, "_answer_fit", fake_fit)
+    mv = SimpleNamespace(params={"belief": belief.tolist()})
+    got = sysid_updates._shown(None, None, cfg, mv, np.random.default_rng([3, 13, 0]))  # type: ignore[arg-type]
+    want = select_query(
+        belief,
+        values,
+        n_way,
+        sampling,
+        np.random.default_rng([3, 13, 0]),
+        fit.model(),
+    )
+    assert got == want and len(set(got)) == n_way
+    assert len(calls) == (sampling == "infogain")
