@@ -30,6 +30,7 @@ from server.schemas import (
     PreferenceView,
     ProgressPublic,
     QueryPublic,
+    StudyConfig,
 )
 from server.security import hash_token, new_id, new_token
 from server.services import jobs, join_keys
@@ -67,14 +68,7 @@ def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
         found = join_keys.find(db, study.id, body.join_key, body.external_id)
         if found is not None:
             again, token = found
-            return JoinPublic(
-                session_id=again.id,
-                token=token,
-                study_id=study.id,
-                task=cfg.task,
-                mode=cfg.mode,
-                budget=cfg.budget,
-            )
+            return _join_public(study, cfg, again.id, token)
     if cfg.seed is None:
         seed = secrets.randbits(31)
     else:
@@ -110,8 +104,12 @@ def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
     for kind in kinds(cfg.mode):
         key = JobKey.stream_init(kind, session.id)
         jobs.enqueue(db, update_worker(kind), session.id, key, InitJob(op=JobOp.INIT).dump())
+    return _join_public(study, cfg, session.id, token)
+
+
+def _join_public(study: Study, cfg: StudyConfig, session_id: str, token: str) -> JoinPublic:
     return JoinPublic(
-        session_id=session.id,
+        session_id=session_id,
         token=token,
         study_id=study.id,
         task=cfg.task,
