@@ -21,7 +21,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.support.harness import free_port, wait_healthy
+from tests.support.harness import free_port, serve_env, stop_process, wait_healthy
 
 ROOT = Path(__file__).resolve().parents[1]
 TOKEN = "packaging-researcher-token-0123456789"
@@ -89,17 +89,7 @@ def venv(tmp_path_factory: pytest.TempPathFactory, wheel: Path) -> Path:
 
 def _clean_env(tmp: Path) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("COACHLAB_", "PYTHON"))}
-    data = tmp / "data"
-    return {
-        **env,
-        "COACHLAB_ENVIRONMENT": "test",
-        "COACHLAB_RESEARCHER_TOKEN": TOKEN,
-        "COACHLAB_DATA_DIR": str(data),
-        "COACHLAB_DATABASE_URL": f"sqlite:///{data / 'coachlab.db'}",
-        "COACHLAB_CLIPS_DIR": str(tmp / "clips"),
-        "COACHLAB_MODELS_DIR": str(tmp / "models"),
-        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
-    }
+    return {**serve_env(tmp, TOKEN, base=env), "COACHLAB_CLIPS_DIR": str(tmp / "clips")}
 
 
 def test_wheel_holds_the_pages_and_the_migration_template(wheel: Path) -> None:
@@ -158,12 +148,7 @@ def served(venv: Path, tmp_path: Path) -> Iterator[str]:
         wait_healthy(url, proc, log, timeout_s=60.0)
         yield url
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc)
 
 
 def test_installed_server_serves_the_pages(served: str) -> None:

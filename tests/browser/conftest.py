@@ -9,7 +9,6 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -17,7 +16,7 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.support.harness import free_port, wait_healthy
+from tests.support.harness import free_port, serve_argv, serve_env, stop_process, wait_healthy
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts" / "screenshots"
 TOKEN = "browser-researcher-token-0123456789"
@@ -53,29 +52,12 @@ class ServerProcess:
         self.url = f"http://127.0.0.1:{self.port}"
         self.db_path = root / "data" / "coachlab.db"
         self.proc: subprocess.Popen[bytes] | None = None
-        self.env = {
-            **os.environ,
-            "COACHLAB_ENVIRONMENT": "test",
-            "COACHLAB_RESEARCHER_TOKEN": TOKEN,
-            "COACHLAB_DATA_DIR": str(root / "data"),
-            "COACHLAB_DATABASE_URL": f"sqlite:///{self.db_path}",
-            "COACHLAB_MODELS_DIR": str(root / "models"),
-        }
+        self.env = serve_env(root, TOKEN)
 
     def start(self, timeout: float = 90.0) -> None:
         log = (self.root / "serve.log").open("ab")
         self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "coachlab.cli",
-                "serve",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                str(self.port),
-                "--no-pretrain",
-            ],
+            serve_argv(self.port, "--no-pretrain"),
             env=self.env,
             stdout=log,
             stderr=subprocess.STDOUT,
@@ -85,12 +67,7 @@ class ServerProcess:
     def stop(self) -> None:
         if self.proc is None:
             return
-        self.proc.terminate()
-        try:
-            self.proc.wait(15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        stop_process(self.proc, 15)
         self.proc = None
 
     def api(self) -> httpx.Client:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.support.harness import free_port, wait_healthy
+from tests.support.harness import free_port, serve_env, wait_healthy
 from tests.support.server import TOKEN
 
 GONE_WITHIN_S = 3.0
@@ -62,14 +62,7 @@ def test_term_and_ctrl_c_stop_the_server_and_its_render_workers(
     tmp_path: Path, sig: signal.Signals, when: str
 ) -> None:
     port = free_port()
-    env = {
-        **os.environ,
-        "COACHLAB_ENVIRONMENT": "test",
-        "COACHLAB_RESEARCHER_TOKEN": TOKEN,
-        "COACHLAB_DATA_DIR": str(tmp_path / "data"),
-        "COACHLAB_MODELS_DIR": str(tmp_path / "models"),
-        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
-    }
+    env = serve_env(tmp_path, TOKEN)
     log = tmp_path / "serve.log"
     cmd = [sys.executable, "-m", "coachlab.cli", "serve", "--port", str(port), "--no-pretrain"]
     with log.open("w") as out:

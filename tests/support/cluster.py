@@ -30,7 +30,7 @@ from server.db import make_engine, make_session_factory
 from server.models import Answer, Job, ModelVersion, Query, StudySession
 from server.settings import Settings
 from server.statuses import JobKind, JobStatus, SessionStatus
-from tests.support.harness import free_port
+from tests.support.harness import free_port, reap, serve_env
 
 TOKEN = "cluster-researcher-token-0123456789"
 KINDS = ("render", "coach", "sysid")
@@ -67,15 +67,9 @@ class Cluster:
             job_lease_s=lease_s,
         )
         self.env = {
-            **os.environ,
-            "COACHLAB_ENVIRONMENT": "test",
-            "COACHLAB_RESEARCHER_TOKEN": TOKEN,
-            "COACHLAB_DATA_DIR": str(root / "data"),
-            "COACHLAB_DATABASE_URL": database_url,
-            "COACHLAB_MODELS_DIR": str(root / "models"),
+            **serve_env(root, TOKEN, database_url),
             "COACHLAB_JOB_LEASE_S": str(lease_s),
             "COACHLAB_WORKER_POLL_S": "0.05",
-            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
             "PYTHONUNBUFFERED": "1",
         }
         cli = [sys.executable, "-m", "coachlab.cli"]
@@ -152,11 +146,7 @@ class Cluster:
                 p.popen.terminate()
         for p in self.procs.values():
             if p.popen is not None:
-                try:
-                    p.popen.wait(10)
-                except subprocess.TimeoutExpired:
-                    p.popen.kill()
-                    p.popen.wait()
+                reap(p.popen)
         if self.factory is not None:
             self.engine.dispose()
 

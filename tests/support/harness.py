@@ -8,7 +8,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +22,57 @@ def free_port() -> int:
         s.bind(("127.0.0.1", 0))
         port: int = s.getsockname()[1]
         return port
+
+
+def serve_env(
+    root: Path,
+    token: str,
+    database_url: str | None = None,
+    models_dir: Path | None = None,
+    base: Mapping[str, str] = os.environ,
+) -> dict[str, str]:
+    """A `coachlab` process's environment: `base` with the test settings over it, data
+    under root/data, the database SQLite there unless `database_url` names another, the
+    models in `models_dir` (default root/models)."""
+    return {
+        **base,
+        "COACHLAB_ENVIRONMENT": "test",
+        "COACHLAB_RESEARCHER_TOKEN": token,
+        "COACHLAB_DATA_DIR": str(root / "data"),
+        "COACHLAB_DATABASE_URL": database_url or f"sqlite:///{root / 'data' / 'coachlab.db'}",
+        "COACHLAB_MODELS_DIR": str(models_dir if models_dir is not None else root / "models"),
+        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+    }
+
+
+def serve_argv(port: int, *args: str) -> list[str]:
+    """`coachlab serve` on 127.0.0.1:`port` from this interpreter, with `args` after."""
+    return [
+        sys.executable,
+        "-m",
+        "coachlab.cli",
+        "serve",
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(port),
+        *args,
+    ]
+
+
+def reap(proc: subprocess.Popen[bytes], wait_s: float = 10.0) -> None:
+    """Wait `wait_s` for `proc` to exit (after a terminate), then kill it."""
+    try:
+        proc.wait(wait_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def stop_process(proc: subprocess.Popen[bytes], wait_s: float = 10.0) -> None:
+    """SIGTERM `proc`, and SIGKILL it if it has not exited within `wait_s`."""
+    proc.terminate()
+    reap(proc, wait_s)
 
 
 def wait_healthy(
@@ -78,30 +129,11 @@ def serve_subprocess(
         tmp = tempfile.TemporaryDirectory(prefix="coachlab-")
         root = Path(tmp.name)
     port = free_port()
-    env = {
-        **os.environ,
-        "COACHLAB_ENVIRONMENT": "test",
-        "COACHLAB_RESEARCHER_TOKEN": token,
-        "COACHLAB_DATA_DIR": str(root / "data"),
-        "COACHLAB_DATABASE_URL": f"sqlite:///{root / 'data' / 'coachlab.db'}",
-        "COACHLAB_MODELS_DIR": str(models_dir if models_dir is not None else root / "models"),
-        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
-        **(extra_env or {}),
-    }
+    env = {**serve_env(root, token, models_dir=models_dir), **(extra_env or {})}
     log = root / "serve.log"
     with log.open("w") as out:
         proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "coachlab.cli",
-                "serve",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                str(port),
-                *serve_args,
-            ],
+            serve_argv(port, *serve_args),
             env=env,
             stdout=out,
             stderr=subprocess.STDOUT,
@@ -111,11 +143,6 @@ def serve_subprocess(
         wait_healthy(url, proc, log, startup_s)
         yield Served(url, token, root, log)
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc)
         if tmp is not None:
             tmp.cleanup()
