@@ -30,6 +30,12 @@ def _check_outcomes(outcomes: Sequence[ClipOutcome]) -> None:
         raise ValueError(f"clips of one query must show the same task, got {sorted(tasks)}")
 
 
+def _sole_best(values: np.ndarray, best: float) -> int | None:
+    """The index of the one entry equal to `best`, or None when several are (a tie)."""
+    at = np.flatnonzero(values == best)
+    return None if at.size > 1 else int(at[0])
+
+
 def _maybe_mistake(choice: int, n: int, eps: float, rng: np.random.Generator) -> int:
     """With probability eps, replace `choice` by one of the other clips, uniformly."""
     if rng.random() >= eps:
@@ -59,12 +65,12 @@ class ClosestCandidateTeacher:
         if truth is None:
             raise ValueError("the closest-candidate teacher needs the query's truth")
         gaps = np.abs(np.asarray(truth.candidates) - truth.true_phi)
-        best = np.flatnonzero(gaps == gaps.min())
-        if best.size > 1:
+        best = _sole_best(gaps, gaps.min())
+        if best is None:
             return PreferenceAnswer.tie()
         if rng.random() < self.wrong_rate:
             return PreferenceAnswer.choose(int(np.argmax(gaps)))
-        return PreferenceAnswer.choose(int(best[0]))
+        return PreferenceAnswer.choose(best)
 
 
 @dataclass(frozen=True)
@@ -88,12 +94,10 @@ class ScriptedPreferenceTeacher:
     ) -> PreferenceAnswer:
         _check_outcomes(outcomes)
         scores = np.array([o.score for o in outcomes])
-        best = np.flatnonzero(scores == scores.max())
-        if best.size > 1:
+        best = _sole_best(scores, scores.max())
+        if best is None:
             return PreferenceAnswer.tie()
-        return PreferenceAnswer.choose(
-            _maybe_mistake(int(best[0]), len(outcomes), self.mistake_rate, rng)
-        )
+        return PreferenceAnswer.choose(_maybe_mistake(best, len(outcomes), self.mistake_rate, rng))
 
 
 @dataclass(frozen=True)
@@ -152,10 +156,10 @@ class BPrefTeacher:
         if top - second < self.equal_threshold:
             return PreferenceAnswer.tie()
         if math.isinf(self.beta):
-            best = np.flatnonzero(returns == top)
-            if best.size > 1:
+            best = _sole_best(returns, top)
+            if best is None:
                 return PreferenceAnswer.tie()
-            choice = int(best[0])
+            choice = best
         else:
             logits = self.beta * (returns - top)
             probs = np.exp(logits) / np.exp(logits).sum()
