@@ -3,6 +3,11 @@
 import { bindKeys, unbindKeys } from "./keys.js";
 
 const SIDES = ["Left", "Right"];
+// The answers besides a clip, each shown when the query allows it: [kind, button label].
+const OTHER_ANSWERS = [
+  ["tie", "About the same <kbd>T</kbd>"],
+  ["cant_tell", "Can't tell <kbd>C</kbd>"],
+];
 
 export class PreferenceView {
   constructor() {
@@ -86,18 +91,12 @@ export class PreferenceView {
       b.dataset.key = String(i + 1);
       buttons.push(b);
     });
-    if (allowed.has("tie")) {
+    for (const [kind, label] of OTHER_ANSWERS) {
+      if (!allowed.has(kind)) continue;
       const b = document.createElement("button");
       b.className = "secondary";
-      b.innerHTML = "About the same <kbd>T</kbd>";
-      b.dataset.kind = "tie";
-      buttons.push(b);
-    }
-    if (allowed.has("cant_tell")) {
-      const b = document.createElement("button");
-      b.className = "secondary";
-      b.innerHTML = "Can't tell <kbd>C</kbd>";
-      b.dataset.kind = "cant_tell";
+      b.innerHTML = label;
+      b.dataset.kind = kind;
       buttons.push(b);
     }
     this.choices.replaceChildren(...buttons);
