@@ -50,7 +50,7 @@ class SysidEfficiencyConfig:
     teachers: tuple[str, ...] = tuple(TEACHERS)
     n_ways: tuple[int, ...] = (2, 3)
     answers: int = 30
-    sessions: int = 20
+    sessions: int = 40
     """Sessions per task for 2-way queries."""
     sessions_3way: int = 10
     """3-way queries run on the first this many of the same sessions."""
