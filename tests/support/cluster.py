@@ -19,7 +19,7 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import httpx
 from sqlalchemy import func, select
@@ -189,7 +189,24 @@ class ParticipantRun:
     error: str | None = None
 
 
-class Participants:
+class ThreadGroup:
+    """Daemon threads started and joined together; a subclass fills `threads`."""
+
+    threads: list[threading.Thread]
+
+    def start(self) -> Self:
+        for t in self.threads:
+            t.start()
+        return self
+
+    def join(self, timeout: float) -> None:
+        """Wait for them all, `timeout` seconds in all."""
+        deadline = time.monotonic() + timeout
+        for t in self.threads:
+            t.join(max(0.0, deadline - time.monotonic()))
+
+
+class Participants(ThreadGroup):
     """`n` participants in threads; each request goes to a random server; retried on
     connection errors and 5xx with the same answer id (so never lost, never doubled).
     With `until`, each thread starts a new session after finishing one until it is set."""
@@ -221,16 +238,6 @@ class Participants:
             seed += 1
             if self.until is None or self.until.is_set() or run.error:
                 return
-
-    def start(self) -> Participants:
-        for t in self.threads:
-            t.start()
-        return self
-
-    def join(self, timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        for t in self.threads:
-            t.join(max(0.0, deadline - time.monotonic()))
 
     def _req(
         self, run: ParticipantRun, rng: random.Random, method: str, path: str, **kw: Any

@@ -30,7 +30,13 @@ from server.db import make_engine, make_session_factory
 from server.models import Job, StudySession
 from server.settings import Settings
 from server.statuses import JobStatus
-from tests.support.cluster import ParticipantRun, audit, small_both_study, wait_applied
+from tests.support.cluster import (
+    ParticipantRun,
+    ThreadGroup,
+    audit,
+    small_both_study,
+    wait_applied,
+)
 from tests.support.harness import serve_subprocess
 
 BUDGET = 6
@@ -54,7 +60,7 @@ class Run(ParticipantRun):
     """When each query came back ready."""
 
 
-class People:
+class People(ThreadGroup):
     """Participants in threads: join twice with one key (the first reply 'lost'), then
     answer every ready query; a 503 is waited out as its Retry-After says."""
 
@@ -66,16 +72,6 @@ class People:
             threading.Thread(target=self._run, args=(r, i), daemon=True)
             for i, r in enumerate(self.runs)
         ]
-
-    def start(self) -> People:
-        for t in self.threads:
-            t.start()
-        return self
-
-    def join(self, timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        for t in self.threads:
-            t.join(max(0.0, deadline - time.monotonic()))
 
     def _run(self, run: Run, seed: int) -> None:
         rng = random.Random(seed)
