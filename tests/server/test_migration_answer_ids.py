@@ -9,7 +9,7 @@ from sqlalchemy.exc import IntegrityError
 
 from server.bootstrap import alembic_config, migrate
 from server.settings import Settings
-from tests.support.migration_rows import add_session, add_study, run
+from tests.support.migration_rows import add_session, add_study, down_and_up, run
 
 
 def _rows(conn: Connection, session: str, query: str, answer: str, shown_sql: str) -> None:
@@ -96,8 +96,4 @@ def test_answer_ids_become_unique_per_session(settings: Settings) -> None:
 
 
 def test_0002_downgrades_and_upgrades_again(settings: Settings) -> None:
-    migrate(settings)
-    cfg = alembic_config(settings)
-    command.downgrade(cfg, "0001")
-    command.upgrade(cfg, "0002")
-    migrate(settings)
+    down_and_up(settings, "0001", "0002")

@@ -13,7 +13,7 @@ from server.bootstrap import alembic_config, migrate
 from server.db import make_engine, make_session_factory, transaction
 from server.services import jobs
 from server.settings import Settings
-from tests.support.migration_rows import add_session, add_study, run
+from tests.support.migration_rows import add_session, add_study, down_and_up, run
 
 
 def test_jobs_failed_before_0003_get_one_more_round(settings: Settings) -> None:
@@ -52,8 +52,4 @@ def test_jobs_failed_before_0003_get_one_more_round(settings: Settings) -> None:
 
 
 def test_0003_downgrades_and_upgrades_again(settings: Settings) -> None:
-    migrate(settings)
-    cfg = alembic_config(settings)
-    command.downgrade(cfg, "0002")
-    command.upgrade(cfg, "0003_retry_join")
-    migrate(settings)
+    down_and_up(settings, "0002", "0003_retry_join")

@@ -6,7 +6,11 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Any
 
+from alembic import command
 from sqlalchemy import Connection, CursorResult, text
+
+from server.bootstrap import alembic_config, migrate
+from server.settings import Settings
 
 NOW = datetime(2026, 12, 1, 10, tzinfo=UTC)
 
@@ -40,3 +44,12 @@ def add_session(conn: Connection, sid: str, answered: int = 0) -> None:
         s=sid,
         n=answered,
     )
+
+
+def down_and_up(settings: Settings, before: str, revision: str) -> None:
+    """Migrate to head, down to `before`, up to `revision` and to head again."""
+    migrate(settings)
+    cfg = alembic_config(settings)
+    command.downgrade(cfg, before)
+    command.upgrade(cfg, revision)
+    migrate(settings)
