@@ -28,7 +28,7 @@ from __future__ import annotations
 import csv
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -270,24 +270,7 @@ def _coach_section(
                     for s in cfg.eval_seeds
                 ]
                 section[g][name][teacher] = summarise(logs)
-                for seed, lg in zip(cfg.eval_seeds, logs, strict=True):
-                    for ep, cum in enumerate(lg.cumulative):
-                        rows_out.append(
-                            {
-                                "section": "coach",
-                                "grid": g,
-                                "variant": name,
-                                "teacher": teacher,
-                                "seed": seed,
-                                "episode": ep + 1,
-                                "coverage": lg.coverage[ep],
-                                "verdicts": lg.verdicts[ep],
-                                "cumulative_verdicts": cum,
-                                "wall_bumps": lg.wall_bumps[ep],
-                                "revisits": lg.revisits[ep],
-                                "steps": lg.steps[ep],
-                            }
-                        )
+                rows_out += _episode_rows("coach", g, name, teacher, cfg.eval_seeds, logs)
     return section
 
 
@@ -326,25 +309,37 @@ def _executed_section(cfg: EfficiencyConfig, rows_out: list[dict[str, Any]]) -> 
         for teacher in cfg.teachers:
             logs = [run_executed(name, teacher, s, cfg.episodes) for s in cfg.executed_seeds]
             section["variants"][name][teacher] = summarise(logs)
-            for seed, lg in zip(cfg.executed_seeds, logs, strict=True):
-                for ep, cum in enumerate(lg.cumulative):
-                    rows_out.append(
-                        {
-                            "section": "executed",
-                            "grid": "4x4",
-                            "variant": name,
-                            "teacher": teacher,
-                            "seed": seed,
-                            "episode": ep + 1,
-                            "coverage": lg.coverage[ep],
-                            "verdicts": lg.verdicts[ep],
-                            "cumulative_verdicts": cum,
-                            "wall_bumps": lg.wall_bumps[ep],
-                            "revisits": lg.revisits[ep],
-                            "steps": lg.steps[ep],
-                        }
-                    )
+            rows_out += _episode_rows("executed", "4x4", name, teacher, cfg.executed_seeds, logs)
     return section
+
+
+def _episode_rows(
+    section: str,
+    grid: str,
+    variant: str,
+    teacher: str,
+    seeds: Sequence[int],
+    logs: Sequence[RunLog],
+) -> list[dict[str, Any]]:
+    """One CSV row per (seed, episode) of a variant's runs."""
+    return [
+        {
+            "section": section,
+            "grid": grid,
+            "variant": variant,
+            "teacher": teacher,
+            "seed": seed,
+            "episode": ep + 1,
+            "coverage": lg.coverage[ep],
+            "verdicts": lg.verdicts[ep],
+            "cumulative_verdicts": cum,
+            "wall_bumps": lg.wall_bumps[ep],
+            "revisits": lg.revisits[ep],
+            "steps": lg.steps[ep],
+        }
+        for seed, lg in zip(seeds, logs, strict=True)
+        for ep, cum in enumerate(lg.cumulative)
+    ]
 
 
 def _plot(path: Path, grid: str, entries: dict[str, dict[str, Any]], x_max: float) -> None:
