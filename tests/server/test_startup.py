@@ -4,11 +4,13 @@ so every start succeeds, the schema is at head, and there is one operator row.""
 from __future__ import annotations
 
 import multiprocessing
+import subprocess
 import traceback
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import httpx
 import pytest
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
@@ -19,6 +21,7 @@ from server.db import make_engine, make_session_factory
 from server.models import Researcher, Study
 from server.security import verify_secret
 from server.settings import Settings
+from tests.support.harness import free_port, serve_argv, serve_env, stop_process, wait_healthy
 from tests.support.server import TOKEN, pg_database
 
 STARTS = 3
@@ -106,3 +109,33 @@ def test_concurrent_starts_on_a_fresh_sqlite_file(tmp_path: Path) -> None:
         codes = _start_at_once(settings, demo=n % 2 == 0)
         assert codes == [0] * STARTS, f"round {n}: exit codes {codes}"
         _check_at_head_with_one_operator(settings, demo=n % 2 == 0)
+
+
+def test_two_serve_processes_at_once_on_a_fresh_postgres_database(
+    fresh_pg: Any, tmp_path: Path
+) -> None:
+    """Two real `coachlab serve` started together on one fresh database both come up
+    healthy and share one operator (the race the lock removes ended one of them)."""
+    dbs = fresh_pg()
+    url = next(dbs)
+    procs: list[subprocess.Popen[bytes]] = []
+    try:
+        started = []
+        for i in range(2):
+            root = tmp_path / f"server{i}"
+            root.mkdir()
+            port, log = free_port(), root / "serve.log"
+            env = serve_env(root, TOKEN, database_url=url)
+            argv = serve_argv(port, "--no-workers", "--no-pretrain")
+            with log.open("wb") as out:
+                procs.append(subprocess.Popen(argv, env=env, stdout=out, stderr=out))
+            started.append((f"http://127.0.0.1:{port}", procs[-1], log))
+        for base, proc, log in started:
+            wait_healthy(base, proc, log, timeout_s=90)
+            r = httpx.get(f"{base}/api/v1/studies", headers={"Authorization": f"Bearer {TOKEN}"})
+            assert r.status_code == 200, r.text
+        _check_at_head_with_one_operator(_settings(url, tmp_path), demo=True)
+    finally:
+        for proc in procs:
+            stop_process(proc)
+        next(dbs, None)  # drop the database
