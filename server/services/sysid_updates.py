@@ -76,6 +76,25 @@ def initial_si_model(
     return model, "fresh (no pretrained SI checkpoint)"
 
 
+def warm_up(settings: Settings) -> None:
+    """Pay an update's cold start before the first job: each task's initial SI model read
+    (the pretrained checkpoint when there is one), then one Eq 2 step, its estimate, the
+    weights' round trip and a query proposal on a throwaway copy, so torch's autograd,
+    optimiser and serialisation are loaded when a participant's first answer arrives."""
+    from core.tasks import TASKS, candidates_for
+
+    for task in TASKS:
+        values = [float(v) for v in candidates_for(task).values]
+        k = len(values)
+        probe = np.zeros((8, slice_dim(task)))
+        model, _ = initial_si_model(task, k, probe, 0, settings)
+        model = si_from_bytes(si_checkpoint(model))
+        apply_preference(model, probe, [0, k - 1], PreferenceAnswer.choose(0))
+        with torch.no_grad():
+            belief = model.session_distribution(probe)[0].double().numpy()
+        select_query(belief, values, 2, "infogain", np.random.default_rng(0), None)
+
+
 def _candidates(session: StudySession) -> CandidateSet:
     cfg = study_config(session.study)
     return CandidateSet(np.array(candidate_values(cfg)), name="phi", units="")

@@ -166,6 +166,10 @@ class CoachRole(UpdateRole):
 
     kind = JobKind.COACH
 
+    def setup(self) -> None:
+        # COACH is numpy (no checkpoint): loading its modules is all a first job could wait on.
+        from server.services import coach_updates  # noqa: F401
+
     def apply(self, db: Session, job: Job) -> None:
         from server.services import coach_updates
 
@@ -181,6 +185,19 @@ class SysidRole(UpdateRole):
     def setup(self) -> None:
         self._controllers = Controllers(self.settings)
         self._probe_envs: dict[str, Any] = {}
+
+    def warm_up(self) -> None:
+        """Load before the first job what the first answers need: each task's controller
+        and probe env (a session's first version), and the SI checkpoint and torch's
+        update path (its first preference), so neither waits on a cold start."""
+        from core.tasks import TASKS, make_env
+        from server.services import sysid_updates
+
+        for task in TASKS:
+            self._controllers.controller(task)
+            if task not in self._probe_envs:
+                self._probe_envs[task] = make_env(task)
+        sysid_updates.warm_up(self.settings)
 
     def apply(self, db: Session, job: Job) -> None:
         from server.services import sysid_updates

@@ -9,12 +9,7 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
-
-import pytest
 
 from server.simulate import simulate
 from tests.support.harness import serve_subprocess
@@ -23,17 +18,6 @@ TRUE_PHI = 0.76
 """An edge of Φ (0.76..0.86): the quick SI pulls such sessions towards the middle
 (~2 cm off), which preferences then correct. Interior values start within a few mm and
 Eq 2 at p = 0.25 can settle one candidate (1 cm) away; see docs/server.md."""
-
-
-@pytest.fixture(scope="session")
-def quick_models(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """`coachlab pretrain --task wipe --quick` once per test session (~10 s)."""
-    out = tmp_path_factory.mktemp("models")
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    cmd = [sys.executable, "-m", "coachlab.cli", "pretrain", "--task", "wipe", "--quick"]
-    subprocess.run([*cmd, "--models-dir", str(out)], env=env, check=True, timeout=120)
-    assert (out / "wipe_policy.pt").is_file() and (out / "wipe_si.pt").is_file()
-    return out
 
 
 def _export(srv_client: object, study: str) -> list[dict[str, object]]:
