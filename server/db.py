@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import sqlite3
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -53,6 +55,24 @@ def sqlite_path(url: str) -> Path | None:
     return Path(name)
 
 
+def _use_wal(cur: Any, wait_s: float = 30.0) -> None:
+    """Put the database in WAL mode (persistent: a no-op once it is). Switching needs the
+    file to itself and SQLite answers "database is locked" at once, without its busy
+    handler, while another process opens the fresh file (servers starting together):
+    retry for up to `wait_s`."""
+    if str(cur.execute("PRAGMA journal_mode").fetchone()[0]).lower() == "wal":
+        return
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            cur.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as err:
+            if "locked" not in str(err) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+
+
 def make_engine(settings: Settings) -> Engine:
     url = settings.database_url
     if not settings.is_sqlite:
@@ -67,7 +87,7 @@ def make_engine(settings: Settings) -> Engine:
     def _on_connect(dbapi_conn: Any, _record: Any) -> None:
         dbapi_conn.isolation_level = None  # let SQLAlchemy's "begin" event issue BEGIN
         cur = dbapi_conn.cursor()
-        cur.execute("PRAGMA journal_mode=WAL")
+        _use_wal(cur)
         cur.execute(f"PRAGMA synchronous={synchronous}")  # FULL: acknowledged = durable
         cur.execute("PRAGMA foreign_keys=ON")
         cur.execute("PRAGMA busy_timeout=30000")
