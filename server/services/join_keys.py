@@ -31,21 +31,20 @@ def key_hash(study_id: str, key: str) -> str:
     return hashlib.sha256(_LOOKUP + study_id.encode() + b"\0" + key.encode()).hexdigest()
 
 
-def _stream(study_id: str, key: str, n: int) -> bytes:
-    return hashlib.shake_256(_SEAL + study_id.encode() + b"\0" + key.encode()).digest(n)
+def _xor_stream(study_id: str, key: str, data: bytes) -> bytes:
+    """`data` XOR a SHAKE-256 stream of (study, key): its own inverse."""
+    stream = hashlib.shake_256(_SEAL + study_id.encode() + b"\0" + key.encode()).digest(len(data))
+    return bytes(a ^ b for a, b in zip(data, stream, strict=True))
 
 
 def seal(study_id: str, key: str, token: str) -> str:
     """`token` sealed under `key` (hex)."""
-    raw = token.encode()
-    return bytes(a ^ b for a, b in zip(raw, _stream(study_id, key, len(raw)), strict=True)).hex()
+    return _xor_stream(study_id, key, token.encode()).hex()
 
 
 def unseal(study_id: str, key: str, sealed: str) -> str:
     """The token `seal` sealed under `key` (under another key: noise)."""
-    raw = bytes.fromhex(sealed)
-    out = bytes(a ^ b for a, b in zip(raw, _stream(study_id, key, len(raw)), strict=True))
-    return out.decode(errors="replace")
+    return _xor_stream(study_id, key, bytes.fromhex(sealed)).decode(errors="replace")
 
 
 def find(
