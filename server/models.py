@@ -26,7 +26,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 from server.security import new_id
-from server.statuses import JobStatus, SessionStatus
+from server.statuses import JobStatus, QueryRole, SessionStatus
 
 
 def utcnow() -> datetime:
@@ -156,6 +156,8 @@ class Query(Base):
     """A QueryKind."""
     status: Mapped[str] = mapped_column(String(16))
     """A QueryStatus."""
+    role: Mapped[str] = mapped_column(String(16), default=QueryRole.LEARN, server_default="learn")
+    """A QueryRole: only 'learn' answers feed the models."""
     model_version_id: Mapped[int | None] = mapped_column(Integer, index=True)
     """The model version that planned (feedback) or proposed (preference) this query.
     No FK: queries, answers and model versions refer to each other."""

@@ -43,11 +43,27 @@ class AnswerKind(StrEnum):
     CANT_TELL = "cant_tell"
 
 
+class QueryRole(StrEnum):
+    """`Query.role`: what an answer to the query is for. Only LEARN answers feed the
+    models; the others are kept (and exported) but never enqueue an update."""
+
+    LEARN = "learn"
+    CATCH = "catch"
+    """A query with a known answer (quality control)."""
+    REPEAT = "repeat"
+    """A query shown again for test-retest consistency."""
+    PRACTICE = "practice"
+    """A tutorial query with a known answer and feedback, not data."""
+
+
 class SessionStatus(StrEnum):
     """`StudySession.status`."""
 
     ACTIVE = "active"
     COMPLETE = "complete"
+    SCREENED_OUT = "screened_out"
+    """Stopped by the study's quality rules (or declined consent): its answers stop
+    feeding the models, and it ends on the study's screen-out code."""
 
 
 class NextStatus(StrEnum):
