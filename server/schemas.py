@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import string
 import unicodedata
 from collections.abc import Mapping, Sequence
 from datetime import UTC, datetime
@@ -13,6 +14,7 @@ from pydantic import (
     ConfigDict,
     Field,
     StrictInt,
+    StrictStr,
     field_validator,
     model_validator,
 )
@@ -101,7 +103,13 @@ _NAMED = {
     "finite_number": "must be a finite number",
     "string_unicode": "must be valid Unicode text",  # a lone surrogate (\ud800) in the JSON
 }
-_OURS = ("control_characters", "blank_string", "datetime_out_of_range")
+_OURS = (
+    "control_characters",
+    "blank_string",
+    "datetime_out_of_range",
+    "completion_url",
+    "duplicate_item",
+)
 
 
 def error_reason(error: Mapping[str, Any]) -> str:
@@ -139,9 +147,215 @@ class TruePhiRule(Strict):
         return self
 
 
+class QualityConfig(Strict):
+    """Answer quality control (docs/quality.md): known-answer queries mixed into the
+    streams and the rules that screen a session out, applied as answers arrive."""
+
+    catch_rate: float = Field(
+        default=0.0,
+        ge=0,
+        le=0.5,
+        description="Share of queries (after practice) that are catch queries: a known "
+        "answer (far-apart candidates; a wall bump or a step into an unwiped cell)",
+    )
+    repeat_rate: float = Field(
+        default=0.0,
+        ge=0,
+        le=0.5,
+        description="Share of preference queries that re-show an earlier one (test-retest)",
+    )
+    practice_feedback: int = Field(
+        default=0, ge=0, le=5, description="Practice feedback steps a session opens with"
+    )
+    practice_preference: int = Field(
+        default=0, ge=0, le=5, description="Practice preferences a session opens with"
+    )
+    max_failed_catches: int | None = Field(
+        default=None,
+        ge=1,
+        le=100,
+        description="Screen a session out at this many failed catches (null: never)",
+    )
+    min_catch_accuracy: float | None = Field(
+        default=None,
+        ge=0,
+        le=1,
+        description="Screen a session out when its catch accuracy falls below this, once "
+        "it has answered `min_catches` catches (null: never)",
+    )
+    min_catches: int = Field(default=4, ge=1, le=100)
+
+
+# Participant-facing texts: one line each, no control characters, stripped, not blank.
+Question = Annotated[str, Field(min_length=1, max_length=160), AfterValidator(_name)]
+Caption = Annotated[str, Field(min_length=1, max_length=300), AfterValidator(_name)]
+Instructions = Annotated[str, Field(min_length=1, max_length=800), AfterValidator(_name)]
+
+
+class StudyTexts(Strict):
+    """What participants read, per study; a text left out is the task's default
+    (`core.tasks` TaskSpec.texts, resolved by server.services.texts)."""
+
+    preference_question: Question | None = Field(
+        default=None, description="Asked above every preference query"
+    )
+    feedback_question: Question | None = Field(
+        default=None, description="Asked above every feedback step"
+    )
+    instructions: Instructions | None = Field(
+        default=None, description="What to judge: the tutorial's opening text"
+    )
+    good_example: Caption | None = Field(
+        default=None, description="Caption of the tutorial's good example"
+    )
+    bad_example: Caption | None = Field(
+        default=None, description="Caption of the tutorial's bad example"
+    )
+
+
+class StudyTextsPublic(BaseModel):
+    """A study's texts with every default filled in: what the participant page shows."""
+
+    preference_question: str
+    feedback_question: str
+    instructions: str
+    good_example: str
+    bad_example: str
+    tutorial: bool
+    """The study opens with the tutorial (instructions and the good and bad example)."""
+
+
 # A study's defaults are core's (grid and episode, COACH, SI fine-tuning), never a second
 # literal; a comment says where the server's differ, and why.
 _GRID, _COACH, _SI = AbstractEnvConfig(), CoachConfig(), FinetuneConfig()
+
+
+# -- crowd studies: recruitment platform, questionnaire, capacity (docs/studies.md) ---------
+
+Platform = Literal["prolific", "mturk"]
+PlatformCode = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")]
+"""A completion or screen-out code as the platforms issue them (letters, digits, _ -)."""
+COMPLETION_URLS: dict[str, str] = {
+    "prolific": "https://app.prolific.com/submissions/complete?cc={code}",
+    "mturk": "https://www.mturk.com/mturk/externalSubmit?assignmentId={assignment_id}"
+    "&completion_code={code}",
+}
+"""Each platform's completion URL; `{code}` and `{assignment_id}` are filled in (escaped)."""
+URL_FIELDS = frozenset({"code", "assignment_id"})
+
+
+def _completion_url(value: str) -> str:
+    value = no_control_characters(value)
+    if not value.startswith(("https://", "http://")) or " " in value:
+        raise PydanticCustomError("completion_url", "must be an http(s) URL without spaces")
+    try:
+        names = {name for _, name, _, _ in string.Formatter().parse(value) if name is not None}
+    except ValueError as err:
+        raise PydanticCustomError("completion_url", "has an unbalanced brace: {why}", {"why": str(err)}) from None
+    if "code" not in names or not names <= URL_FIELDS:
+        raise PydanticCustomError(
+            "completion_url",
+            "must contain {code} and no placeholder but {code} and {assignment_id}",
+        )
+    return value
+
+
+CompletionUrl = Annotated[str, Field(max_length=500), AfterValidator(_completion_url)]
+
+
+class CrowdConfig(Strict):
+    """A study recruited on a crowd platform: participants arrive with the platform's
+    link parameters and leave through its completion URL."""
+
+    platform: Platform
+    completion_code: PlatformCode = Field(description="The code a COMPLETE session ends on")
+    screen_out_code: PlatformCode = Field(
+        description="The code of a session screened out (quality rules, or consent declined)"
+    )
+    completion_url: CompletionUrl | None = Field(
+        default=None,
+        description="Where a finished session goes, with {code} (and, for MTurk, "
+        "{assignment_id}); default: the platform's (COMPLETION_URLS)",
+    )
+    store_clear_ids: bool = Field(
+        default=False,
+        description="Also store the platform's participant id in clear (it is always stored "
+        "as an HMAC-SHA256 under the study's own salt)",
+    )
+
+    @model_validator(mode="after")
+    def _distinct_codes(self) -> CrowdConfig:
+        if self.completion_code == self.screen_out_code:
+            raise ValueError("crowd.completion_code and crowd.screen_out_code must differ")
+        return self
+
+    @property
+    def url_template(self) -> str:
+        return self.completion_url or COMPLETION_URLS[self.platform]
+
+
+ItemId = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]{0,39}$")]
+ItemText = Annotated[str, Field(min_length=1, max_length=500), AfterValidator(_name)]
+ItemLabel = Annotated[str, Field(min_length=1, max_length=80), AfterValidator(_name)]
+
+
+class LikertItem(Strict):
+    """A rating on 1..scale; `labels`: none, the two ends, or one per point."""
+
+    kind: Literal["likert"]
+    id: ItemId
+    text: ItemText
+    scale: int = Field(default=5, ge=2, le=11)
+    labels: list[ItemLabel] = Field(default_factory=list)
+    required: bool = True
+
+    @model_validator(mode="after")
+    def _label_count(self) -> LikertItem:
+        if len(self.labels) not in (0, 2, self.scale):
+            raise ValueError(
+                f"likert item {self.id!r}: give 0, 2 (the ends) or {self.scale} labels, "
+                f"not {len(self.labels)}"
+            )
+        return self
+
+
+class TextItem(Strict):
+    """Free text of at most `max_length` characters."""
+
+    kind: Literal["text"]
+    id: ItemId
+    text: ItemText
+    max_length: int = Field(default=500, ge=1, le=5000)
+    required: bool = False
+
+
+QuestionnaireItem = Annotated[LikertItem | TextItem, Field(discriminator="kind")]
+
+
+def _unique_items(items: list[LikertItem | TextItem]) -> list[LikertItem | TextItem]:
+    ids = [item.id for item in items]
+    twice = sorted({i for i in ids if ids.count(i) > 1})
+    if twice:
+        raise PydanticCustomError(
+            "duplicate_item", "item ids must be unique ({ids} repeated)", {"ids": ", ".join(twice)}
+        )
+    return items
+
+
+Questionnaire = Annotated[
+    list[QuestionnaireItem], Field(max_length=30), AfterValidator(_unique_items)
+]
+
+
+class StudyLimits(Strict):
+    """Capacity of a public link (null: no limit)."""
+
+    max_sessions: int | None = Field(
+        default=None, ge=1, le=1_000_000, description="Sessions the study takes in all"
+    )
+    max_concurrent: int | None = Field(
+        default=None, ge=1, le=100_000, description="Active sessions at one time"
+    )
 
 
 class StudyConfig(Strict):
@@ -164,6 +378,13 @@ class StudyConfig(Strict):
     n_way: int = Field(default=_SI.num_shown, description="Clips per preference query (N)")
     p: float = Field(default=_SI.p, description="Encourage percentage p of Eq 2/3")
     true_phi: TruePhiRule = Field(default_factory=TruePhiRule)
+    crowd: CrowdConfig | None = Field(
+        default=None, description="Recruited on Prolific or MTurk (null: an open link)"
+    )
+    questionnaire: Questionnaire = Field(
+        default_factory=list, description="Asked after the last query, before the end"
+    )
+    limits: StudyLimits = Field(default_factory=StudyLimits)
     # The server's own: core fixes no session length (Fig 5's sessions are 30 steps).
     budget: int = Field(default=30, ge=1, le=2000, description="Queries per session")
     loss: FinetuneLoss = _SI.loss
@@ -210,6 +431,34 @@ class StudyConfig(Strict):
         description="Reproducible sessions: the n-th session's seed derives from (seed, n) "
         "(default: a random seed per session)",
     )
+    texts: StudyTexts = Field(
+        default_factory=StudyTexts,
+        description="Questions and tutorial texts participants read (default: the task's)",
+    )
+    tutorial: bool = Field(
+        default=False,
+        description="Open each session with the tutorial: what to judge, a good and a bad "
+        "example (practice queries are the study's quality settings)",
+    )
+    si_start: Literal["pretrained", "prior"] = Field(
+        default="pretrained",
+        description="The first SI belief: the pretrained model's read of the session's "
+        "probe slices, or the prior (uniform over Φ, so preferences have room to help)",
+    )
+    quality: QualityConfig = Field(
+        default_factory=QualityConfig,
+        description="Catch, repeat and practice queries and the exclusion rules",
+    )
+
+    @model_validator(mode="after")
+    def _practice_interleaves(self) -> StudyConfig:
+        q = self.quality
+        if self.mode == "both" and q.practice_feedback != q.practice_preference:
+            # Mode 'both' alternates the kinds: each stream must open with as many.
+            raise ValueError(
+                "mode='both' needs quality.practice_feedback == quality.practice_preference"
+            )
+        return self
 
 
 class StudyCreate(StudyConfig):
@@ -237,6 +486,30 @@ class StudiesPublic(BaseModel):
 # -- participants -------------------------------------------------------------------------
 
 
+PlatformId = Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.:-]+$")]
+MTURK_PREVIEW = "ASSIGNMENT_ID_NOT_AVAILABLE"
+"""MTurk's assignmentId while a worker only previews a HIT: nobody to make a session for."""
+
+
+class Recruitment(Strict):
+    """The crowd platform's link parameters, as the participant page read them: Prolific's
+    PROLIFIC_PID, STUDY_ID, SESSION_ID; MTurk's workerId, hitId, assignmentId."""
+
+    platform: Platform
+    participant_id: PlatformId = Field(description="PROLIFIC_PID or workerId")
+    study_id: PlatformId | None = Field(default=None, description="STUDY_ID or hitId")
+    session_id: PlatformId = Field(
+        description="SESSION_ID or assignmentId: one submission (resuming needs the same)"
+    )
+
+    @field_validator("session_id")
+    @classmethod
+    def _not_a_preview(cls, v: str) -> str:
+        if v == MTURK_PREVIEW:
+            raise ValueError("an MTurk preview (assignmentId ASSIGNMENT_ID_NOT_AVAILABLE) cannot join")
+        return v
+
+
 class JoinRequest(Strict):
     external_id: (
         Annotated[str, Field(max_length=200), AfterValidator(no_control_characters)] | None
@@ -250,6 +523,9 @@ class JoinRequest(Strict):
         "retried join with it returns the same session and token (200) instead of a new "
         "one. It fetches the token, so keep it as secret as the token.",
     )
+    recruitment: Recruitment | None = Field(
+        default=None, description="The crowd platform's link parameters (docs/studies.md)"
+    )
 
 
 class JoinPublic(BaseModel):
@@ -260,6 +536,11 @@ class JoinPublic(BaseModel):
     task: Task
     mode: Mode
     budget: int
+    resumed: bool = False
+    """A crowd participant's active session, resumed: `token` is a fresh one and the
+    session's earlier token no longer works."""
+    texts: StudyTextsPublic
+    """What the participant page shows: questions, tutorial texts."""
 
 
 class ProgressPublic(BaseModel):
@@ -271,6 +552,43 @@ class ProgressPublic(BaseModel):
     completion_code: str | None
     episode: int
     coverage_by_episode: list[float]
+    completion_url: str | None = None
+    """A crowd study's completion URL with its code (server.services.crowd)."""
+    questionnaire_pending: bool = False
+    """The study's questionnaire is still to answer: no code or URL until it is."""
+
+
+class CompletionPublic(BaseModel):
+    """Where a session ends: its status, the code to show and the URL to send the
+    participant to (a crowd study's completion URL; null elsewhere)."""
+
+    status: SessionStatus
+    completion_code: str | None
+    completion_url: str | None
+
+
+QuestionnaireValue = StrictInt | StrictStr | None
+
+
+class QuestionnaireAnswers(Strict):
+    answers: dict[ItemId, QuestionnaireValue] = Field(
+        description="item id -> a likert rating (1..scale) or free text; null or left out "
+        "for an optional item skipped"
+    )
+
+
+class QuestionnairePublic(BaseModel):
+    items: list[QuestionnaireItem]
+    answered: bool
+    answers: dict[str, QuestionnaireValue] | None = None
+    """What was stored (every item, null where skipped), once answered."""
+
+
+class QuestionnaireStored(BaseModel):
+    answers: dict[str, QuestionnaireValue]
+    replayed: bool = False
+    """True for a retry of the answers already stored (nothing new written)."""
+    progress: ProgressPublic
 
 
 class ClipPublic(BaseModel):
@@ -316,6 +634,8 @@ class QueryPublic(BaseModel):
     preference: PreferenceView | None = None
     model_version: int | None
     """Number of the model version that planned this query."""
+    question: str | None = None
+    """The study's question for this kind of query, shown above it."""
 
 
 class NextQueryPublic(BaseModel):

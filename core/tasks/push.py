@@ -9,7 +9,7 @@ from core.humans.outcomes import ClipOutcome
 from core.sim.params import check_cube_mass
 from core.sim.scene import Scene
 from core.tasks.candidates import cube_masses
-from core.tasks.spec import ClipSpec, ContactSpec, Info, PhiSpec, TaskEnv, TaskSpec
+from core.tasks.spec import ClipSpec, ContactSpec, Info, PhiSpec, TaskEnv, TaskSpec, TaskTexts
 
 PUSH_CLIP_TICKS = 200
 """The longest push preference clip (10 s, a whole episode)."""
@@ -95,4 +95,13 @@ PUSH = TaskSpec(
     ContactSpec(contact_force, lambda env: None, presses=False),
     slice_fields=("tool_pos", "force", "x0", "cube_xy"),
     distance_key="cube_distance",
+    texts=TaskTexts(
+        preference_question="Which arm pushes the cube closest to the green target?",
+        feedback_question="Is this move a good next step?",
+        instructions="The robot pushes a cube towards a green target on the desk. A good "
+        "push leaves the cube resting on the target: not stopping short of it, not "
+        "sliding past it.",
+        good_example="Good: the cube comes to rest on the green target.",
+        bad_example="Bad: the cube stops short of the target or slides past it.",
+    ),
 )

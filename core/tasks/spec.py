@@ -73,6 +73,23 @@ class ContactSpec:
 
 
 @dataclass(frozen=True)
+class TaskTexts:
+    """What a person is told about the task: the default wording of a study's texts
+    (a study may override each one)."""
+
+    preference_question: str
+    """Asked above every preference query."""
+    feedback_question: str
+    """Asked above every feedback step (wipe only: the other tasks have none)."""
+    instructions: str
+    """What to judge, shown at the start of the tutorial."""
+    good_example: str
+    """The caption of the tutorial's good example."""
+    bad_example: str
+    """The caption of the tutorial's bad example."""
+
+
+@dataclass(frozen=True)
 class TaskSpec:
     """Everything that differs between the tasks above the physics."""
 
@@ -85,6 +102,8 @@ class TaskSpec:
     """Observation fields a system-ID slice keeps (`core.sysid.slices`)."""
     distance_key: str
     """The `info` key holding the task's distance to success (m)."""
+    texts: TaskTexts
+    """The default question and tutorial texts a participant reads."""
 
     @property
     def candidates(self) -> Callable[[], CandidateSet]:

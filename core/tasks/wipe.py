@@ -9,7 +9,7 @@ from core.humans.outcomes import ClipOutcome
 from core.sim.params import check_desk_height
 from core.sim.scene import Scene
 from core.tasks.candidates import desk_heights
-from core.tasks.spec import ClipSpec, ContactSpec, Info, PhiSpec, TaskEnv, TaskSpec
+from core.tasks.spec import ClipSpec, ContactSpec, Info, PhiSpec, TaskEnv, TaskSpec, TaskTexts
 
 WIPE_CLIP_TICKS = 60
 """A wipe preference clip: 3 s at 20 Hz, whatever happens (the in-band fraction and the
@@ -81,4 +81,16 @@ WIPE = TaskSpec(
     ContactSpec(normal_force, nominal_press_force, presses=True),
     slice_fields=("tool_pos", "force", "x0"),
     distance_key="goal_distance",
+    texts=TaskTexts(
+        preference_question="Which arm wipes with a steady, gentle press?",
+        feedback_question="Is this move a good next step?",
+        instructions="The robot wipes a desk with a sponge. A good wipe keeps the sponge "
+        "on the desk with a gentle, steady press: the force bar stays near its mark and "
+        "the sponge shows green. Grey means it hovers above the desk, red that it presses "
+        "too hard.",
+        good_example="Good: the sponge stays on the desk, pressing gently (green, the "
+        "bar near its mark).",
+        bad_example="Bad: the sponge presses too hard (red, the bar far past its mark) "
+        "or hovers above the desk (grey).",
+    ),
 )

@@ -37,6 +37,7 @@ from server.services import jobs, join_keys
 from server.services.job_keys import JobKey
 from server.services.streams import kinds
 from server.services.studies import candidate_values, session_config, study_config
+from server.services.texts import question, study_texts
 from server.statuses import (
     CONTROLLER_PENDING,
     AnswerKind,
@@ -115,6 +116,7 @@ def _join_public(study: Study, cfg: StudyConfig, session_id: str, token: str) ->
         task=cfg.task,
         mode=cfg.mode,
         budget=cfg.budget,
+        texts=study_texts(cfg),
     )
 
 
@@ -152,12 +154,15 @@ def query_public(db: Session, q: Query) -> QueryPublic:
         for c in q.clips
     ]
     mv = db.get(ModelVersion, q.model_version_id) if q.model_version_id else None
+    session = db.get(StudySession, q.session_id)
+    assert session is not None
     out = QueryPublic(
         id=q.id,
         seq=q.seq,
         kind=QueryKind(q.kind),
         clips=clips,
         model_version=mv.number if mv else None,
+        question=question(session_config(session), q.kind),
     )
     if q.kind == QueryKind.FEEDBACK:
         out.feedback = _feedback_view(FeedbackPayload.model_validate(q.payload))
