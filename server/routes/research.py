@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import shutil
 from typing import Literal
 
 from fastapi import APIRouter, HTTPException, Request, status
-from fastapi.responses import Response, StreamingResponse
+from fastapi.responses import FileResponse, Response, StreamingResponse
+from starlette.background import BackgroundTask
 
 from server.deps import ResearcherDep, SessionDep
 from server.models import Query, StudySession
 from server.routes.params import PathText, shown
 from server.schemas import ErrorPublic, QueryTruthPublic, SessionPublic, SessionsPublic
 from server.services import plots, research, studies
+from server.services.exports import csv_text, jsonl, parquet
 
 router = APIRouter(tags=["research"])
 ERRORS: dict[int | str, dict[str, object]] = {
@@ -62,17 +65,38 @@ def get_truth(
 @router.get(
     "/sessions/{session_id}/plots/{kind}.png",
     response_class=Response,
-    responses={200: {"content": {"image/png": {}}, "description": "the plot"}, **ERRORS},
+    responses={
+        200: {"content": {"image/png": {}}, "description": "the plot"},
+        304: {"description": "unchanged since the ETag in If-None-Match"},
+        **ERRORS,
+    },
 )
 def session_plot(
-    session_id: PathText, kind: plots.PlotKind, db: SessionDep, researcher: ResearcherDep
+    session_id: PathText,
+    kind: plots.PlotKind,
+    request: Request,
+    db: SessionDep,
+    researcher: ResearcherDep,
 ) -> Response:
-    """Coverage per episode (`coverage`) or SI estimate and error per step (`si`)."""
+    """Coverage per episode (`coverage`) or SI estimate and error per step (`si`); drawn
+    only when its data changed (ETag; If-None-Match gets a 304, see `server.services.plots`)."""
     s = _owned_session(db, researcher, session_id)
     data = research.session_public(s)
     db.commit()  # drawing takes a while: hold no transaction (SQLite: writer lock) for it
-    png = plots.session_plot_png(data, kind)
-    return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
+    etag = plots.plot_etag(data, kind)
+    # Private (a researcher's data) and revalidated on every use: the ETag says when to redraw.
+    headers = {"ETag": etag, "Cache-Control": "private, no-cache"}
+    if plots.etag_matches(request.headers.get("if-none-match"), etag):
+        return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers=headers)
+    png = _plot_cache(request).png(data, kind, etag)
+    return Response(png, media_type="image/png", headers=headers)
+
+
+def _plot_cache(request: Request) -> plots.PlotCache:
+    cache: plots.PlotCache | None = getattr(request.app.state, "plot_cache", None)
+    if cache is None:
+        cache = request.app.state.plot_cache = plots.PlotCache()
+    return cache
 
 
 @router.get(
@@ -80,8 +104,9 @@ def session_plot(
     response_class=StreamingResponse,
     responses={
         200: {
-            "content": {"application/x-ndjson": {}, "text/csv": {}},
-            "description": "one row per answer",
+            "content": {"application/x-ndjson": {}, "text/csv": {}, "application/zip": {}},
+            "description": "one row per answer (jsonl, csv); parquet: a ZIP of one table "
+            "per entity and schema.json (docs/exports.md)",
         },
         **ERRORS,
     },
@@ -91,17 +116,25 @@ def export(
     request: Request,
     db: SessionDep,
     researcher: ResearcherDep,
-    format: Literal["jsonl", "csv"] = "jsonl",
-) -> StreamingResponse:
+    format: Literal["jsonl", "csv", "parquet"] = "jsonl",
+) -> Response:
     study = studies.get_owned(db, researcher, study_id)
     if study is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")
-    db.commit()  # end this request's transaction: the stream reads in its own
+    db.commit()  # end this request's transaction: the export reads in its own
     factory = request.app.state.session_factory
+    if format == "parquet":
+        path = parquet.parquet_zip(factory, study_id)
+        return FileResponse(
+            path,
+            media_type="application/zip",
+            filename=path.name,
+            background=BackgroundTask(shutil.rmtree, path.parent, ignore_errors=True),
+        )
     if format == "csv":
-        body, media = research.export_csv(factory, study_id), "text/csv"
+        body, media = csv_text.export_csv(factory, study_id), "text/csv"
     else:
-        body, media = research.export_jsonl(factory, study_id), "application/x-ndjson"
+        body, media = jsonl.export_jsonl(factory, study_id), "application/x-ndjson"
     name = f"study-{study_id}.{format}"
     return StreamingResponse(
         body, media_type=media, headers={"Content-Disposition": f'attachment; filename="{name}"'}

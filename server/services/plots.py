@@ -1,9 +1,19 @@
-"""Server-side session plots (matplotlib PNGs): the dashboard draws no chart itself."""
+"""Server-side session plots (matplotlib PNGs): the dashboard draws no chart itself.
+
+A plot is drawn only when its data change: its ETag is a hash of exactly the data it
+shows (`plot_etag`), a request whose If-None-Match names it gets a 304 without drawing,
+and drawn PNGs are kept by ETag (`PlotCache`), so an open dashboard that polls every 2 s
+costs one drawing per change of the selected session's data, not one per poll.
+"""
 
 from __future__ import annotations
 
+import hashlib
 import io
-from typing import Literal
+import json
+import threading
+from collections import OrderedDict
+from typing import Any, Literal
 
 import matplotlib
 
@@ -13,6 +23,54 @@ import matplotlib.pyplot as plt
 from server.schemas import SessionPublic
 
 PlotKind = Literal["coverage", "si"]
+PLOT_VERSION = 1
+"""Part of every ETag: bump when the drawing changes, so browsers drop old PNGs."""
+
+
+def plot_data(session: SessionPublic, kind: PlotKind) -> dict[str, Any]:
+    """What plot `kind` of `session` shows: nothing else may change its ETag."""
+    m = session.metrics
+    if kind == "coverage":
+        return {"done": m.coverage_by_episode, "current": m.current_episode_coverage}
+    return {"si": [p.model_dump() for p in m.si], "true_phi": session.true_phi}
+
+
+def plot_etag(session: SessionPublic, kind: PlotKind) -> str:
+    """A strong ETag (quoted) for plot `kind` of `session` as it is now."""
+    body = json.dumps([PLOT_VERSION, kind, plot_data(session, kind)], sort_keys=True)
+    return '"' + hashlib.sha256(body.encode()).hexdigest()[:32] + '"'
+
+
+class PlotCache:
+    """Drawn PNGs by ETag, the `size` most recently used; `renders` counts drawings."""
+
+    def __init__(self, size: int = 256) -> None:
+        self.size = size
+        self.renders = 0
+        self._pngs: OrderedDict[str, bytes] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def png(self, session: SessionPublic, kind: PlotKind, etag: str) -> bytes:
+        with self._lock:
+            hit = self._pngs.get(etag)
+            if hit is not None:
+                self._pngs.move_to_end(etag)
+                return hit
+        png = session_plot_png(session, kind)  # outside the lock: drawing takes a while
+        with self._lock:
+            self.renders += 1
+            self._pngs[etag] = png
+            while len(self._pngs) > self.size:
+                self._pngs.popitem(last=False)
+        return png
+
+
+def etag_matches(if_none_match: str | None, etag: str) -> bool:
+    """Whether an If-None-Match header names `etag` (or is `*`)."""
+    if not if_none_match:
+        return False
+    tags = [t.strip().removeprefix("W/") for t in if_none_match.split(",")]
+    return "*" in tags or etag in tags
 
 
 def session_plot_png(session: SessionPublic, kind: PlotKind) -> bytes:

@@ -114,25 +114,27 @@ def test_researcher_dashboard_flow(server: ServerProcess, page: Any) -> None:
     acked = answer_feedback(server, study["id"], 3)
     with server.api() as c:
         session_id = c.get(f"/studies/{study['id']}/sessions").json()["data"][0]["id"]
-        png_after = c.get(f"/sessions/{session_id}/plots/coverage.png").content
+        plot = c.get(f"/sessions/{session_id}/plots/coverage.png")
     page.wait_for_selector("#sessions tr", timeout=20_000)
     page.wait_for_function(
         "() => document.querySelector('#sessions tr td:nth-child(3)')?.textContent === '3 / 4'",
         timeout=20_000,
     )
+    # The page shows the plot of the session as it is now (3 answers in): the ETag names
+    # the data drawn, and the image is the PNG the server sends for it.
+    page.wait_for_function(
+        "([etag, n]) => { const img = document.getElementById('plot-coverage');"
+        " return img.dataset.etag === etag && Number(img.dataset.bytes) === n"
+        " && img.naturalWidth > 100; }",
+        arg=[plot.headers["etag"], len(plot.content)],
+        timeout=20_000,
+    )
+    # While the data stay as they are, polls are answered 304 and the image is not reloaded.
     loads = page.evaluate("Number(document.getElementById('plot-coverage').dataset.loaded)")
-    page.wait_for_function(
-        "(n) => Number(document.getElementById('plot-coverage').dataset.loaded) > n "
-        "&& document.getElementById('plot-coverage').naturalWidth > 100",
-        arg=loads,
-        timeout=20_000,
-    )
-    # The page shows the plot of the session as it is now (3 answers in).
-    page.wait_for_function(
-        "(n) => Math.abs(Number(document.getElementById('plot-coverage').dataset.bytes) - n) < 200",
-        arg=len(png_after),
-        timeout=20_000,
-    )
+    with page.expect_response(lambda r: "/plots/coverage.png" in r.url) as polled:
+        pass
+    assert polled.value.status == 304
+    assert page.evaluate("Number(document.getElementById('plot-coverage').dataset.loaded)") == loads
     screenshot(page, "dashboard")
 
     row = page.locator("#studies tr", has_text="Dashboard study")

@@ -108,13 +108,18 @@ async function selectStudy(study) {
   await refreshSessions();
 }
 
+/** Show a plot, fetched only when it changed: the server names the data it drew in the
+ * ETag and answers 304 (nothing drawn, nothing sent) while that data stays the same. */
 async function showPlot(img, path) {
-  const response = await fetch(`${API}${path}`, { headers: { Authorization: `Bearer ${token}` } });
-  if (!response.ok) return;
+  const headers = { Authorization: `Bearer ${token}` };
+  if (img.dataset.etag) headers["If-None-Match"] = img.dataset.etag;
+  const response = await fetch(`${API}${path}`, { headers });
+  if (response.status === 304 || !response.ok) return;
   const blob = await response.blob();
   const url = URL.createObjectURL(blob);
   const old = img.src;
   img.src = url;
+  img.dataset.etag = response.headers.get("ETag") || "";
   img.dataset.bytes = String(blob.size);
   img.dataset.loaded = String(Number(img.dataset.loaded || 0) + 1);
   if (old.startsWith("blob:")) URL.revokeObjectURL(old);
