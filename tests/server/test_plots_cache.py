@@ -33,12 +33,13 @@ def test_an_open_dashboard_draws_each_plot_once_per_data_change(
         tokens.append(r["token"])
     workers.drain()
     cache = lambda: client.app.state.plot_cache  # noqa: E731  (made on the first plot)
-    urls = [f"/api/v1/sessions/{sid_of[t]}/plots/{k}.png" for t in tokens for k in ("coverage", "si")]
+    kinds = ("coverage", "si")
+    urls = [f"/api/v1/sessions/{sid_of[t]}/plots/{k}.png" for t in tokens for k in kinds]
     shown: dict[str, str | None] = dict.fromkeys(urls)
     seen: set[tuple[str, str]] = set()
     polls = changes = 0
-    for step in range(3):
-        for _ in range(4):  # a few polls of every plot between two answers
+    for _ in range(3):
+        for _poll_round in range(4):  # a few polls of every plot between two answers
             for url in urls:
                 shown[url] = _poll(client, researcher, url, shown[url])
                 seen.add((url, str(shown[url])))
