@@ -7,6 +7,7 @@ exactly one session; every model version names the answer that produced it.
 
 from __future__ import annotations
 
+import secrets
 from datetime import UTC, datetime
 from typing import Any
 
@@ -82,17 +83,36 @@ class Study(Base):
     """The validated StudyCreate settings (grid, Φ, N, p, true φ rule, budget, ...)."""
     is_demo: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    id_salt: Mapped[str | None] = mapped_column(String(64), default=lambda: secrets.token_hex(32))
+    """The study's own key for hashing crowd-platform ids (HMAC-SHA256,
+    `server.services.crowd`), made with the study; never exported or shown."""
 
     sessions: Mapped[list[StudySession]] = relationship(back_populates="study")
 
 
 class Participant(Base):
     __tablename__ = "participants"
+    __table_args__ = (
+        Index("uq_participants_study_platform_id", "study_id", "platform_id_hash", unique=True),
+    )
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
     study_id: Mapped[str] = mapped_column(ForeignKey("studies.id"), index=True)
     external_id: Mapped[str | None] = mapped_column(String(200))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    # A crowd platform's participant (docs/studies.md): one row per platform id and study.
+    platform: Mapped[str | None] = mapped_column(String(16))
+    """'prolific' or 'mturk' (null: joined without recruitment parameters)."""
+    platform_id_hash: Mapped[str | None] = mapped_column(String(64))
+    """HMAC-SHA256 of PROLIFIC_PID / workerId under the study's `id_salt` (hex)."""
+    platform_id: Mapped[str | None] = mapped_column(String(100))
+    """The id in clear, only where the study's crowd.store_clear_ids asks for it."""
+    platform_study_id: Mapped[str | None] = mapped_column(String(100))
+    """STUDY_ID / hitId."""
+    platform_session_id: Mapped[str | None] = mapped_column(String(100))
+    """SESSION_ID / assignmentId: the submission; resuming needs the same one."""
+    declined_at: Mapped[datetime | None]
+    """When the participant declined consent (their session is screened out)."""
 
 
 class StudySession(Base):
@@ -128,6 +148,9 @@ class StudySession(Base):
     join_token_sealed: Mapped[str | None] = mapped_column(String(128))
     """The session's token sealed under the join key (hex), so a retried join can hand
     back the same token while the store keeps neither the token nor the key."""
+    pooled: Mapped[bool] = mapped_column(Boolean, default=False, server_default="0")
+    """Made ahead of any participant, its first queries prepared (`server.services.pool`);
+    a join claims it. Pooled sessions are not shown to researchers or counted."""
 
     study: Mapped[Study] = relationship(back_populates="sessions")
 
@@ -194,6 +217,8 @@ class Clip(Base):
     height: Mapped[int] = mapped_column(Integer)
     candidate_index: Mapped[int | None] = mapped_column(Integer)
     """Preference clips: the index into Φ the controller believed (hidden from participants)."""
+    cached: Mapped[bool] = mapped_column(Boolean, default=False, server_default="0")
+    """Taken from the clip cache (`ClipCacheEntry`) rather than rendered for this query."""
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
@@ -226,6 +251,27 @@ class Answer(Base):
     model_version_before_id: Mapped[int | None] = mapped_column(Integer)
     """The version the query was planned with (no FK, see Query.model_version_id)."""
     applied_at: Mapped[datetime | None]
+
+
+class QuestionnaireAnswer(Base):
+    """One item of a session's post-session questionnaire (one row per item of the study's
+    questionnaire, written together once; a skipped optional item has both values null)."""
+
+    __tablename__ = "questionnaire_answers"
+    __table_args__ = (
+        UniqueConstraint("session_id", "item_id", name="uq_questionnaire_answers_item"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    session_id: Mapped[str] = mapped_column(ForeignKey("sessions.id"), index=True)
+    item_id: Mapped[str] = mapped_column(String(40))
+    kind: Mapped[str] = mapped_column(String(16))
+    """'likert' or 'text', as the study's item."""
+    rating: Mapped[int | None] = mapped_column(Integer)
+    """A likert item's answer, 1..scale."""
+    text: Mapped[str | None] = mapped_column(String(5000))
+    """A text item's answer."""
+    received_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
 class ModelVersion(Base):
@@ -277,4 +323,27 @@ class Job(Base):
     """Not claimed before this time: a failed attempt's backoff, or a failed job's
     cool-down before its next round (`server.services.jobs.RetryPolicy`); a failed job
     with none is failed for good (until `coachlab jobs retry`)."""
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class ClipCacheEntry(Base):
+    """A rendered preference clip keyed by everything that determines it (task, true φ,
+    candidate φ, start state, clip length, policy, camera, fps, resolution, pipeline code:
+    `server.services.rendering.clip_key`), so sessions that need the same clip render it
+    once. Holds what a query needs besides the MP4 (which lives under its sha256)."""
+
+    __tablename__ = "clip_cache"
+
+    key: Mapped[str] = mapped_column(String(64), primary_key=True)
+    sha256: Mapped[str] = mapped_column(String(64))
+    size: Mapped[int] = mapped_column(Integer)
+    frames: Mapped[int] = mapped_column(Integer)
+    fps: Mapped[float] = mapped_column(Float)
+    width: Mapped[int] = mapped_column(Integer)
+    height: Mapped[int] = mapped_column(Integer)
+    outcome: Mapped[dict[str, Any]]
+    """`ClipOutcome.to_dict()` of the run (what simulated teachers judge)."""
+    slices: Mapped[bytes] = mapped_column(LargeBinary)
+    """npy bytes of the run's trajectory slices (what SI reads)."""
+    hits: Mapped[int] = mapped_column(Integer, default=0)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)

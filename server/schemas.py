@@ -133,18 +133,45 @@ class Strict(BaseModel):
 
 
 class TruePhiRule(Strict):
-    """How each session's hidden true φ is drawn: a fixed value or uniformly over Φ."""
+    """How each session's hidden true φ is drawn: a fixed value, uniformly over the range Φ
+    covers, or ('candidates') one of Φ's values (a finite set, so sessions share clips)."""
 
-    kind: Literal["fixed", "uniform"] = "uniform"
+    kind: Literal["fixed", "uniform", "candidates"] = "uniform"
     value: float | None = None
 
     @model_validator(mode="after")
     def _value_iff_fixed(self) -> TruePhiRule:
         if self.kind == "fixed" and self.value is None:
             raise ValueError("true_phi.kind='fixed' needs a value")
-        if self.kind == "uniform" and self.value is not None:
-            raise ValueError("true_phi.kind='uniform' takes no value")
+        if self.kind != "fixed" and self.value is not None:
+            raise ValueError(f"true_phi.kind={self.kind!r} takes no value")
         return self
+
+
+class SpeedConfig(Strict):
+    """How a study avoids making participants wait (docs/server.md, "Never waiting")."""
+
+    pool_size: int = Field(
+        default=0,
+        ge=0,
+        le=64,
+        description="Sessions kept ready ahead of joins, their first queries rendered: a "
+        "join claims one and gets a query at once (0: made at the join)",
+    )
+    start_states: int | None = Field(
+        default=None,
+        ge=1,
+        le=1000,
+        description="Preference clips start from one of this many seeded start states "
+        "(null: a fresh one per query); with true_phi 'candidates' or 'fixed', sessions "
+        "then need the same clips and the clip cache renders each once",
+    )
+    preference_ahead: bool = Field(
+        default=False,
+        description="Plan and render each preference query one answer ahead, while the "
+        "previous one is watched: ready at the answer, but planned without that answer "
+        "when it was ready first (else replanned with it)",
+    )
 
 
 class QualityConfig(Strict):
@@ -251,7 +278,9 @@ def _completion_url(value: str) -> str:
     try:
         names = {name for _, name, _, _ in string.Formatter().parse(value) if name is not None}
     except ValueError as err:
-        raise PydanticCustomError("completion_url", "has an unbalanced brace: {why}", {"why": str(err)}) from None
+        raise PydanticCustomError(
+            "completion_url", "has an unbalanced brace: {why}", {"why": str(err)}
+        ) from None
     if "code" not in names or not names <= URL_FIELDS:
         raise PydanticCustomError(
             "completion_url",
@@ -431,6 +460,10 @@ class StudyConfig(Strict):
         description="Reproducible sessions: the n-th session's seed derives from (seed, n) "
         "(default: a random seed per session)",
     )
+    speed: SpeedConfig = Field(
+        default_factory=SpeedConfig,
+        description="A session pool, shared start states, preference queries one answer ahead",
+    )
     texts: StudyTexts = Field(
         default_factory=StudyTexts,
         description="Questions and tutorial texts participants read (default: the task's)",
@@ -478,6 +511,17 @@ class StudyPublic(BaseModel):
     join_path: str
 
 
+class PoolPublic(BaseModel):
+    """A study's pool of sessions made ahead of joins (`speed.pool_size`)."""
+
+    size: int
+    """The pool size the study keeps."""
+    pooled: int
+    """Sessions waiting in the pool."""
+    ready: int
+    """Of those, sessions whose first query is ready: a join gets a query at once."""
+
+
 class StudiesPublic(BaseModel):
     data: list[StudyPublic]
     count: int
@@ -506,7 +550,7 @@ class Recruitment(Strict):
     @classmethod
     def _not_a_preview(cls, v: str) -> str:
         if v == MTURK_PREVIEW:
-            raise ValueError("an MTurk preview (assignmentId ASSIGNMENT_ID_NOT_AVAILABLE) cannot join")
+            raise ValueError(f"an MTurk preview (assignmentId {MTURK_PREVIEW}) cannot join")
         return v
 
 
@@ -558,6 +602,15 @@ class ProgressPublic(BaseModel):
     """The study's questionnaire is still to answer: no code or URL until it is."""
 
 
+class DeclineRequest(Strict):
+    """A participant who declines consent (their recruitment parameters, as for a join)."""
+
+    external_id: (
+        Annotated[str, Field(max_length=200), AfterValidator(no_control_characters)] | None
+    ) = None
+    recruitment: Recruitment | None = None
+
+
 class CompletionPublic(BaseModel):
     """Where a session ends: its status, the code to show and the URL to send the
     participant to (a crowd study's completion URL; null elsewhere)."""
@@ -565,6 +618,7 @@ class CompletionPublic(BaseModel):
     status: SessionStatus
     completion_code: str | None
     completion_url: str | None
+    questionnaire_pending: bool = False
 
 
 QuestionnaireValue = StrictInt | StrictStr | None
@@ -625,6 +679,17 @@ class PreferenceView(BaseModel):
     allowed: list[PreferenceKind]
 
 
+class PracticeView(BaseModel):
+    """A practice query's answer, for the page to give feedback on (practice only: catch
+    and repeat queries look like any other to the participant)."""
+
+    expected_clip_id: str | None = None
+    """Preference: the clip to choose."""
+    expected_feedback: int | None = None
+    """Feedback step: the verdict to give."""
+    explanation: str
+
+
 class QueryPublic(BaseModel):
     id: str
     seq: int
@@ -636,6 +701,9 @@ class QueryPublic(BaseModel):
     """Number of the model version that planned this query."""
     question: str | None = None
     """The study's question for this kind of query, shown above it."""
+    role: Literal["learn", "practice"] = "learn"
+    """'practice' for a tutorial query (not data); every other query reads 'learn'."""
+    practice: PracticeView | None = None
 
 
 class NextQueryPublic(BaseModel):
@@ -769,3 +837,47 @@ class HealthPublic(BaseModel):
 
 class ErrorPublic(BaseModel):
     detail: Any
+
+
+# -- answer quality -----------------------------------------------------------------------
+
+
+class EpsilonPublic(BaseModel):
+    """A session's mistake rate ε: the Beta posterior's mean and 95 % interval."""
+
+    mean: float
+    low: float
+    high: float
+    answers: int
+    """Answers that bore on it (choices, feedback steps with an obvious verdict)."""
+
+
+class SessionQualityPublic(BaseModel):
+    session_id: str
+    status: SessionStatus
+    answered: int
+    """Answers that count as data (practice left out)."""
+    practice_answered: int
+    catches: int
+    """Catch queries answered (with a known answer)."""
+    catches_passed: int
+    catch_accuracy: float | None
+    repeats: int
+    repeat_agreement: float | None
+    """Share of repeats answered as the query they repeat."""
+    eps: EpsilonPublic
+    median_response_s: float | None
+    cant_tell_share: float | None
+    """Share of preference answers that were "can't tell"."""
+    exclusion: str | None
+    """The study's exclusion rule the session breaks, in words (None: none)."""
+
+
+class StudyQualityPublic(BaseModel):
+    study_id: str
+    rules: QualityConfig
+    alpha: float | None
+    """Krippendorff's α (nominal) on the queries sessions share (None: too few)."""
+    alpha_units: int
+    """Shared queries α is read on (two or more sessions answered each)."""
+    sessions: list[SessionQualityPublic]

@@ -6,8 +6,8 @@ from fastapi import APIRouter, HTTPException, status
 
 from server.deps import ResearcherDep, SessionDep
 from server.routes.params import PathText, shown
-from server.schemas import ErrorPublic, StudiesPublic, StudyCreate, StudyPublic
-from server.services import studies
+from server.schemas import ErrorPublic, PoolPublic, StudiesPublic, StudyCreate, StudyPublic
+from server.services import pool, studies
 
 router = APIRouter(prefix="/studies", tags=["studies"])
 ERRORS: dict[int | str, dict[str, object]] = {
@@ -23,6 +23,7 @@ def create_study(body: StudyCreate, db: SessionDep, researcher: ResearcherDep) -
         study = studies.create_study(db, researcher, body)
     except studies.StudyInvalid as err:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, err.reasons) from None
+    pool.top_up(db, study)  # its first sessions' queries are prepared before anyone joins
     out = studies.to_public(db, study)
     db.commit()
     return out
@@ -40,3 +41,12 @@ def get_study(study_id: PathText, db: SessionDep, researcher: ResearcherDep) -> 
     if study is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")
     return studies.to_public(db, study)
+
+
+@router.get("/{study_id}/pool", response_model=PoolPublic, responses=ERRORS)
+def get_pool(study_id: PathText, db: SessionDep, researcher: ResearcherDep) -> PoolPublic:
+    """The study's sessions made ahead of joins, and how many have their first query ready."""
+    study = studies.get_owned(db, researcher, study_id)
+    if study is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")
+    return pool.state(db, study)

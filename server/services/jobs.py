@@ -134,14 +134,16 @@ def enqueue_new(
 
 
 def claim(db: Session, kind: str, worker_id: str, lease_s: float) -> Job | None:
-    """The oldest queued job of `kind` (or one whose lease expired), marked running."""
+    """The oldest queued job of `kind` (or one whose lease expired), marked running; jobs
+    of pooled sessions (no participant waits on them yet) after everyone else's."""
     now = utcnow()
     stmt = (
         select(Job)
+        .join(StudySession, StudySession.id == Job.session_id)
         .where(Job.kind == kind, _claimable(db, now, lease_s))
-        .order_by(Job.id)
+        .order_by(StudySession.pooled, Job.id)
         .limit(1)
-        .with_for_update(skip_locked=True)
+        .with_for_update(skip_locked=True, of=Job)
     )
     job = db.scalar(stmt)
     if job is None:
@@ -162,7 +164,8 @@ def _claimable(db: Session, now: datetime, lease_s: float) -> Any:
 
 
 def claim_render(db: Session, worker_id: str, lease_s: float) -> Job | None:
-    """The render job to do next, marked running: needed work before speculative
+    """The render job to do next, marked running: work for participants before work
+    for pooled sessions (`server.services.pool`); needed work before speculative
     branches; then sessions already under way before those not shown a query yet; then
     the query closest to its participant (lead = its seq minus the session's answered
     count; 0: they are waiting for it now), then the oldest.
@@ -171,24 +174,25 @@ def claim_render(db: Session, worker_id: str, lease_s: float) -> Job | None:
     and waits never queues behind work for someone who is still watching a clip."""
     now = utcnow()
     rows = db.execute(
-        select(Job, StudySession.answered)
+        select(Job, StudySession.answered, StudySession.pooled)
         .join(StudySession, StudySession.id == Job.session_id)
         .where(Job.kind == JobKind.RENDER, _claimable(db, now, lease_s))
-        .order_by(Job.id)
+        .order_by(StudySession.pooled, Job.id)  # a big pool never crowds the window
         .limit(CLAIM_WINDOW)
         .with_for_update(skip_locked=True, of=Job)
     ).all()
     if not rows:
         return None
-    keys = {j.id: _known_key(j.dedupe_key) for j, _ in rows}
+    keys = {j.id: _known_key(j.dedupe_key) for j, _, _ in rows}
     pref_seq = _preference_seqs(db, keys.values())
     fresh = _newcomers(db, rows, now)
 
-    def rank(row: Any) -> tuple[bool, bool, int, int]:
-        job, answered = row
+    def rank(row: Any) -> tuple[bool, bool, bool, int, int]:
+        job, answered, pooled = row
         key = keys[job.id]
         lead = None if key is None else key.lead(int(answered), pref_seq)
         return (
+            bool(pooled),  # preparing the pool waits for everyone under way
             key is not None and key.speculative,
             job.session_id in fresh,
             1 << 30 if lead is None else lead,
@@ -224,7 +228,7 @@ def _newcomers(db: Session, rows: Sequence[Any], now: datetime) -> set[str]:
     They wait behind sessions already under way: after a burst of joins the first
     participants get going while later ones wait a little longer for their first query,
     instead of every joined participant's next query coming late."""
-    fresh = {j.session_id for j, answered in rows if int(answered) == 0}
+    fresh = {j.session_id for j, answered, _ in rows if int(answered) == 0}
     if not fresh:
         return fresh
     since = _naive_if_needed(db, now - timedelta(seconds=NEWCOMER_HOLD_S))

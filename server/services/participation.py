@@ -11,12 +11,11 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any
 
-import numpy as np
-from sqlalchemy import and_, func, insert, or_, select, update
+from sqlalchemy import and_, insert, or_, select, update
 from sqlalchemy.orm import Session, lazyload
 
 from server.models import Answer, ModelVersion, Participant, Query, Study, StudySession, utcnow
-from server.payloads import AnswerJob, FeedbackPayload, InitJob, SessionState
+from server.payloads import AnswerJob, FeedbackPayload, SessionState
 from server.schemas import (
     PREFERENCE_KINDS,
     AnswerCreate,
@@ -33,17 +32,17 @@ from server.schemas import (
     StudyConfig,
 )
 from server.security import hash_token, new_id, new_token
-from server.services import jobs, join_keys
+from server.services import crowd, jobs, join_keys, limits, pool, reliability
 from server.services.job_keys import JobKey
-from server.services.streams import kinds
-from server.services.studies import candidate_values, session_config, study_config
+from server.services.known_answers import data_answered, practice_view, session_length
+from server.services.studies import session_config, study_config
 from server.services.texts import question, study_texts
 from server.statuses import (
-    CONTROLLER_PENDING,
     AnswerKind,
     JobOp,
     NextStatus,
     QueryKind,
+    QueryRole,
     QueryStatus,
     SessionStatus,
     update_worker,
@@ -70,41 +69,25 @@ def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
         if found is not None:
             again, token = found
             return _join_public(study, cfg, again.id, token)
-    if cfg.seed is None:
-        seed = secrets.randbits(31)
-    else:
-        n = db.scalar(select(func.count()).where(StudySession.study_id == study.id)) or 0
-        seed = int(np.random.default_rng([cfg.seed, n]).integers(2**31 - 1))
-    values = candidate_values(cfg)
-    if cfg.true_phi.kind == "fixed":
-        true_phi: float | None = cfg.true_phi.value
-    else:
-        # Drawn from the continuous range Φ covers, as core's experiments do (Φ stays the
-        # candidate set the clips show).
-        true_phi = float(np.random.default_rng([seed, 7]).uniform(min(values), max(values)))
-    if cfg.mode == "feedback":
-        true_phi = cfg.true_phi.value if cfg.true_phi.kind == "fixed" else None
-    participant = Participant(study_id=study.id, external_id=body.external_id)
-    db.add(participant)
-    db.flush()
+    resumed = crowd.admit(db, study, cfg, body)  # a crowd participant's active session
+    if resumed is not None:
+        out = _join_public(study, cfg, resumed.session.id, resumed.token)
+        return out.model_copy(update={"resumed": True})
+    limits.check_capacity(db, study, cfg)
+    # A pooled session (first queries prepared) if the study keeps any, else a new one.
+    session = pool.claim(db, study) or pool.new_session(db, study, cfg)
+    participant = db.get(Participant, session.participant_id)
+    assert participant is not None
+    participant.external_id = body.external_id
+    for name, value in crowd.participant_fields(study, cfg, body.recruitment).items():
+        setattr(participant, name, value)
     token = new_token()
-    session = StudySession(
-        study_id=study.id,
-        participant_id=participant.id,
-        token_hash=hash_token(token),
-        seed=seed,
-        true_phi=true_phi,
-        controller=CONTROLLER_PENDING,
-        state=SessionState.fresh().dump(),
-    )
+    session.token_hash = hash_token(token)
     if body.join_key is not None:
         session.join_key_hash = join_keys.key_hash(study.id, body.join_key)
         session.join_token_sealed = join_keys.seal(study.id, body.join_key, token)
-    db.add(session)
     db.flush()
-    for kind in kinds(cfg.mode):
-        key = JobKey.stream_init(kind, session.id)
-        jobs.enqueue(db, update_worker(kind), session.id, key, InitJob(op=JobOp.INIT).dump())
+    pool.top_up(db, study, cfg)
     return _join_public(study, cfg, session.id, token)
 
 
@@ -123,15 +106,18 @@ def _join_public(study: Study, cfg: StudyConfig, session_id: str, token: str) ->
 def progress(session: StudySession) -> ProgressPublic:
     cfg = session_config(session)
     st = SessionState.model_validate(session.state or {})
+    end = crowd.ending(session, cfg)
     return ProgressPublic(
         session_id=session.id,
         study_id=session.study_id,
         status=SessionStatus(session.status),
-        answered=session.answered,
+        answered=data_answered(cfg, session.answered),
         budget=cfg.budget,
-        completion_code=session.completion_code,
+        completion_code=end.completion_code,
         episode=st.episode,
         coverage_by_episode=st.coverage_by_episode,
+        completion_url=end.completion_url,
+        questionnaire_pending=end.questionnaire_pending,
     )
 
 
@@ -168,6 +154,9 @@ def query_public(db: Session, q: Query) -> QueryPublic:
         out.feedback = _feedback_view(FeedbackPayload.model_validate(q.payload))
     else:
         out.preference = PreferenceView(n=len(clips), allowed=list(PREFERENCE_KINDS))
+    if q.role == QueryRole.PRACTICE:
+        out.role = "practice"
+        out.practice = practice_view(q, session)
     return out
 
 
@@ -187,7 +176,7 @@ def _feedback_view(p: FeedbackPayload) -> FeedbackView:
 
 def next_query(db: Session, session: StudySession, retry_after_s: float) -> NextQueryPublic:
     prog = progress(session)
-    if session.status == SessionStatus.COMPLETE:
+    if session.status in (SessionStatus.COMPLETE, SessionStatus.SCREENED_OUT):
         return NextQueryPublic(status=NextStatus.COMPLETE, progress=prog)
     q = db.scalar(
         select(Query)
@@ -365,7 +354,11 @@ def answer(db: Session, session: StudySession, body: AnswerCreate) -> AnswerPubl
     db.execute(insert(Answer).values(**fields))
     db.execute(update(Query).where(Query.id == q.id).values(status=QueryStatus.ANSWERED))
     done: dict[str, Any] = {}
-    if session.answered + 1 >= session_config(session).budget:
+    active = session.status == SessionStatus.ACTIVE
+    # The study's exclusion rules, applied live: a failed catch can screen the session out.
+    if q.role == QueryRole.CATCH and active and reliability.screen(db, session) is not None:
+        done = {"status": SessionStatus.SCREENED_OUT, "completed_at": now}
+    if not done and active and session.answered + 1 >= session_length(session_config(session)):
         done = {
             "status": SessionStatus.COMPLETE,
             "completed_at": now,

@@ -117,7 +117,14 @@ def session_config(session: StudySession) -> StudyConfig:
 
 def to_public(db: Session, study: Study) -> StudyPublic:
     cfg = study_config(study)
-    n = db.scalar(select(func.count()).where(StudySession.study_id == study.id)) or 0
+    n = (
+        db.scalar(
+            select(func.count()).where(
+                StudySession.study_id == study.id, StudySession.pooled.is_(False)
+            )
+        )
+        or 0
+    )  # pooled sessions are nobody's yet (server.services.pool)
     return StudyPublic(
         id=study.id,
         name=study.name,
@@ -141,33 +148,3 @@ def list_studies(db: Session, owner: Researcher) -> Sequence[Study]:
 def get_owned(db: Session, owner: Researcher, study_id: str) -> Study | None:
     study = db.get(Study, study_id)
     return study if study is not None and study.owner_id == owner.id else None
-
-
-DEMO_STUDIES: tuple[StudyCreate, ...] = (
-    StudyCreate.model_validate(
-        {
-            "name": "Demo: teach the wiping planner (feedback steps and preferences)",
-            "task": "wipe",
-            "mode": "both",
-            "grid_rows": 3,
-            "grid_cols": 3,
-            "budget": 40,
-            "coach_alpha": 1.0,
-        }
-    ),
-    StudyCreate.model_validate(
-        {
-            "name": "Demo: which cube mass? (2-way preferences)",
-            "task": "push",
-            "mode": "preference",
-            "budget": 20,
-        }
-    ),
-)
-
-
-def ensure_demo_studies(db: Session, owner: Researcher) -> list[Study]:
-    """A demo study of each task, unless any study exists already."""
-    if db.scalar(select(func.count()).select_from(Study)):
-        return []
-    return [create_study(db, owner, s, is_demo=True) for s in DEMO_STUDIES]

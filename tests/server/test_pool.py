@@ -1,0 +1,77 @@
+"""A study's pool: sessions made ahead of joins, first queries ready, work ranked last."""
+
+from __future__ import annotations
+
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.models import StudySession
+from server.services import jobs
+from server.statuses import JobKind
+from tests.support.server import Workers, feedback_study, preference_study
+
+
+def _pool(client: TestClient, researcher: dict[str, str], study_id: str) -> dict[str, int]:
+    r = client.get(f"/api/v1/studies/{study_id}/pool", headers=researcher)
+    assert r.status_code == 200, r.text
+    out: dict[str, int] = r.json()
+    return out
+
+
+def test_a_join_claims_a_prepared_session_and_the_pool_is_topped_up(
+    client: TestClient,
+    researcher: dict[str, str],
+    workers: Workers,
+    factory: sessionmaker[Session],
+) -> None:
+    body = preference_study(budget=2, seed=3, speed={"pool_size": 2})
+    study = client.post("/api/v1/studies", json=body, headers=researcher).json()
+    assert _pool(client, researcher, study["id"]) == {"size": 2, "pooled": 2, "ready": 0}
+    workers.drain()
+    assert _pool(client, researcher, study["id"]) == {"size": 2, "pooled": 2, "ready": 2}
+    # Nobody's yet: not listed, not counted.
+    sessions = client.get(f"/api/v1/studies/{study['id']}/sessions", headers=researcher)
+    assert sessions.json()["count"] == 0
+    with factory() as db:
+        oldest = db.scalars(
+            select(StudySession.id, StudySession.seed)
+            .where(StudySession.study_id == study["id"])
+            .order_by(StudySession.created_at)
+        ).all()
+
+    r = client.post(f"/api/v1/studies/{study['id']}/join", json={"external_id": "p1"})
+    assert r.status_code == 201, r.text
+    joined = r.json()
+    assert joined["session_id"] == oldest[0]  # the oldest: a seeded study keeps its order
+    me = {"Authorization": f"Bearer {joined['token']}"}
+    # The first query is there at once: no worker ran since the join.
+    nxt = client.get("/api/v1/session/next", headers=me)
+    assert nxt.status_code == 200 and nxt.json()["status"] == "ready", nxt.text
+    assert _pool(client, researcher, study["id"]) == {"size": 2, "pooled": 2, "ready": 1}
+    listed = client.get(f"/api/v1/studies/{study['id']}/sessions", headers=researcher).json()
+    assert [s["id"] for s in listed["data"]] == [joined["session_id"]]
+    got = client.get(f"/api/v1/studies/{study['id']}", headers=researcher).json()
+    assert got["n_sessions"] == 1
+
+
+def test_pool_work_ranks_behind_participants(
+    client: TestClient,
+    researcher: dict[str, str],
+    factory: sessionmaker[Session],
+) -> None:
+    pooled = feedback_study(name="pooled", speed={"pool_size": 3})
+    client.post("/api/v1/studies", json=pooled, headers=researcher)
+    # A participant who joins later than the pool was made still comes first.
+    waiting = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()
+    sid = client.post(f"/api/v1/studies/{waiting['id']}/join", json={}).json()["session_id"]
+    order = []
+    with factory() as db:
+        while (job := jobs.claim(db, JobKind.COACH, "w", 60.0)) is not None:
+            order.append(job.session_id)
+            jobs.finish(job)
+        db.commit()
+    assert order[0] == sid and len(order) == 4
+    with factory() as db:
+        is_pooled = dict(db.execute(select(StudySession.id, StudySession.pooled)).tuples().all())
+    assert [is_pooled[s] for s in order] == [False, True, True, True]
