@@ -25,7 +25,7 @@ from sqlalchemy.orm import Session, sessionmaker
 import server.routes
 from server.models import Answer
 from server.schemas import no_control_characters
-from server.services.research import csv_cell
+from server.services.exports.csv_text import csv_cell
 from tests.support.server import Workers, feedback_study, post_answer, preference_study
 
 NUL = "\u0000"

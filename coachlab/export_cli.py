@@ -1,0 +1,49 @@
+"""`coachlab export --study ID --format parquet|jsonl|csv|imitation --out DIR`.
+
+Reads the configured database directly (the server's COACHLAB_* settings), with the
+same code as the export route: it runs where the data is, with no server up and no
+researcher token, and cannot time out on a large study as a download can. Whoever can
+read the database can read every study anyway.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from server.services.exports.files import FORMATS
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    parser = sub.add_parser("export", help="write a study's data (docs/exports.md)")
+    parser.add_argument("--study", required=True, help="study id")
+    parser.add_argument("--format", choices=FORMATS, default="parquet")
+    parser.add_argument("--out", type=Path, required=True, help="folder to write into")
+    parser.set_defaults(func=_export)
+
+
+def _export(args: argparse.Namespace) -> int:
+    from server.bootstrap import migrate
+    from server.db import make_engine, make_session_factory
+    from server.models import Study
+    from server.services.exports.files import write_export
+    from server.settings import Settings
+
+    settings = Settings()
+    migrate(settings)
+    engine = make_engine(settings)
+    try:
+        factory = make_session_factory(engine)
+        with factory() as db:
+            if db.get(Study, args.study) is None:
+                raise ValueError(f"study {args.study!r} is not in the configured database")
+        counts = write_export(factory, args.study, args.format, args.out)
+    finally:
+        engine.dispose()
+    print(
+        json.dumps(
+            {"study": args.study, "format": args.format, "out": str(args.out), "rows": counts}
+        )
+    )
+    return 0
