@@ -90,6 +90,16 @@ class Settings(BaseSettings):
     long; a live worker renews its lease every lease/3 s."""
     retry_after_s: int = 1
     """Retry-After (s) on a 202 'rendering' reply to GET next."""
+    # Join rate limits for public links (token buckets, per server process; a refused
+    # join answers 429 with Retry-After before touching the store; docs/studies.md).
+    join_burst_per_address: int = Field(default=30, ge=1)
+    """Joins one client address may make at once."""
+    join_per_minute_per_address: float = Field(default=30.0, gt=0)
+    """Joins one client address may make per minute once its burst is spent."""
+    join_burst_global: int = Field(default=300, ge=1)
+    """Joins all clients together may make at once."""
+    join_per_minute_global: float = Field(default=600.0, gt=0)
+    """Joins all clients together may make per minute once the burst is spent."""
 
     @model_validator(mode="after")
     def _derive_default_paths(self) -> Self:

@@ -18,6 +18,7 @@ from server.deps import (
     run_unit,
 )
 from server.models import Study, StudySession
+from server.routes import crowd
 from server.routes.params import PathText, shown
 from server.schemas import (
     AnswerCreate,
@@ -29,6 +30,7 @@ from server.schemas import (
     ProgressPublic,
 )
 from server.services import join_keys, participation
+from server.services.limits import JoinRefused
 from server.services.waiting import MAX_WAIT_S, HeldUp, ReadyWaiter, held_up
 from server.settings import Settings
 from server.statuses import NextStatus
@@ -37,17 +39,27 @@ router = APIRouter(tags=["participant"])
 ERRORS: dict[int | str, dict[str, object]] = {
     c: {"model": ErrorPublic} for c in (401, 403, 404, 409, 422)
 }
+JOIN_ERRORS = {**ERRORS, 429: {"model": ErrorPublic, "description": "joining too fast"}}
 
 
 @router.post(
     "/studies/{study_id}/join",
     status_code=status.HTTP_201_CREATED,
     response_model=JoinPublic,
-    responses={**ERRORS, 200: {"model": JoinPublic, "description": "replayed join (join_key)"}},
+    responses={
+        **JOIN_ERRORS,
+        200: {"model": JoinPublic, "description": "replayed join (join_key) or resumed session"},
+    },
 )
 def join(
-    study_id: PathText, db: SessionDep, response: Response, body: JoinRequest | None = None
+    study_id: PathText,
+    db: SessionDep,
+    request: Request,
+    settings: SettingsDep,
+    response: Response,
+    body: JoinRequest | None = None,
 ) -> JoinPublic:
+    crowd.limit_join(request, settings)  # before the store: a refused join writes nothing
     study = db.get(Study, study_id)
     if study is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")
@@ -60,6 +72,10 @@ def join(
         out = participation.join(db, study, body)
     except join_keys.JoinKeyClash as err:
         raise HTTPException(status.HTTP_409_CONFLICT, str(err)) from None
+    except JoinRefused as err:  # crowd rules, capacity (docs/studies.md)
+        raise crowd.refused(err) from None
+    if out.resumed:
+        response.status_code = status.HTTP_200_OK
     db.commit()
     return out
 
@@ -169,3 +185,6 @@ def _answer_committed(db: Session, token: str, body: AnswerCreate) -> AnswerPubl
         raise HTTPException(err.status, err.reason) from None
     db.commit()  # acknowledged only once committed
     return out
+
+
+router.include_router(crowd.router)  # decline consent, the questionnaire
