@@ -131,6 +131,7 @@ def check_capacity(db: Session, study: Study, cfg: StudyConfig) -> None:
         .where(
             StudySession.study_id == study.id,
             Participant.declined_at.is_(None),
+            StudySession.pooled.is_(False),  # nobody's yet (server.services.pool)
         )
     )
     if limits.max_sessions is not None:
