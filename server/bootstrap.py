@@ -7,11 +7,12 @@ from pathlib import Path
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db import lock_schema, make_engine, transaction
 from server.models import Researcher, Study
+from server.schemas import StudyCreate
 from server.security import (
     RESEARCHER_SECRETS,
     SCRYPT_PREFIX,
@@ -19,7 +20,7 @@ from server.security import (
     hash_token,
     verify_secret,
 )
-from server.services.studies import ensure_demo_studies
+from server.services.studies import create_study
 from server.settings import Settings
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
@@ -84,6 +85,50 @@ def ensure_researcher(db: Session, settings: Settings) -> Researcher:
     db.flush()
     RESEARCHER_SECRETS.remember(secret, r.token_hash)  # this process's requests skip scrypt
     return r
+
+
+# -- demo studies ---------------------------------------------------------------------------
+# What a visitor tries first, so each shows its learning: SI starts from the prior (the
+# pretrained read of the probe slices is within millimetres of the truth already, where
+# answers can only make it worse), and feedback episodes are short enough that several
+# end inside the session (the dashboard's coverage column shows finished episodes).
+
+DEMO_WIPE = StudyCreate.model_validate(
+    {
+        "name": "Demo: teach the wiping planner (feedback steps and preferences)",
+        "task": "wipe",
+        "mode": "both",
+        "grid_rows": 3,
+        "grid_cols": 3,
+        # 3x3 needs 8 moves to wipe every cell; 10 leaves two spare, so the budget's 20
+        # feedback steps hold two whole episodes (3·R·C = 27 would finish none).
+        "episode_steps": 10,
+        "budget": 40,
+        "coach_alpha": 1.0,
+        "si_start": "prior",
+        "tutorial": True,
+        "quality": {"practice_feedback": 1, "practice_preference": 1},
+    }
+)
+DEMO_PUSH = StudyCreate.model_validate(
+    {
+        "name": "Demo: which cube mass? (2-way preferences)",
+        "task": "push",
+        "mode": "preference",
+        "budget": 20,
+        "si_start": "prior",
+        "tutorial": True,
+        "quality": {"practice_preference": 2},
+    }
+)
+DEMO_STUDIES = (DEMO_WIPE, DEMO_PUSH)
+
+
+def ensure_demo_studies(db: Session, owner: Researcher) -> list[Study]:
+    """A demo study of each task, unless any study exists already."""
+    if db.scalar(select(func.count()).select_from(Study)):
+        return []
+    return [create_study(db, owner, s, is_demo=True) for s in DEMO_STUDIES]
 
 
 def bootstrap(settings: Settings, factory: sessionmaker[Session], demo: bool = True) -> list[Study]:

@@ -85,12 +85,12 @@ WIPE = TaskSpec(
         preference_question="Which arm wipes with a steady, gentle press?",
         feedback_question="Is this move a good next step?",
         instructions="The robot wipes a desk with a sponge. A good wipe keeps the sponge "
-        "on the desk with a gentle, steady press: the force bar stays near its mark and "
-        "the sponge shows green. Grey means it hovers above the desk, red that it presses "
-        "too hard.",
-        good_example="Good: the sponge stays on the desk, pressing gently (green, the "
-        "bar near its mark).",
-        bad_example="Bad: the sponge presses too hard (red, the bar far past its mark) "
-        "or hovers above the desk (grey).",
+        "on the desk with a gentle, steady press: the sponge shows green and the force bar "
+        "on the right stays near its mark (the small arrow). Grey means the sponge hovers "
+        "above the desk; a bar far past the mark (red at worst) means it presses too hard.",
+        good_example="Good: the sponge is on the desk, pressing gently (green, the bar "
+        "at its mark).",
+        bad_example="Bad: the sponge hovers above the desk (grey, the bar empty). Pressing "
+        "far past the mark is bad too.",
     ),
 )

@@ -1,6 +1,7 @@
 // Researcher dashboard: token login, studies, a create form, live sessions, plots, export.
 
 import { ApiError, API, fieldErrors, request } from "./api.js";
+import { textsBody } from "./texts.js";
 
 const $ = (id) => document.getElementById(id);
 const TOKEN_KEY = "coachlab.researcher";
@@ -177,6 +178,7 @@ function formBody(form) {
     n_way: num("n_way"),
     p: num("p"),
     budget: num("budget"),
+    ...textsBody(f),
   };
 }
 

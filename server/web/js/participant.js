@@ -4,6 +4,8 @@ import { ApiError, Unreachable, request, sleep } from "./api.js";
 import { FeedbackView } from "./feedback.js";
 import { newAnswerId, Outbox } from "./outbox.js";
 import { PreferenceView } from "./preference.js";
+import { showQuestion } from "./question.js";
+import { practiceResult, runTutorial } from "./tutorial.js";
 
 const $ = (id) => document.getElementById(id);
 const studyId = decodeURIComponent(location.pathname.split("/").filter(Boolean).pop());
@@ -42,7 +44,12 @@ async function join() {
   const { data } = await request("POST", `/studies/${encodeURIComponent(studyId)}/join`, {
     body: { join_key: joinKey },
   });
-  const session = { token: data.token, session_id: data.session_id };
+  const session = {
+    token: data.token,
+    session_id: data.session_id,
+    task: data.task,
+    texts: data.texts,
+  };
   sessionStorage.setItem(storeKey, JSON.stringify(session));
   sessionStorage.removeItem(keyName);
   return session;
@@ -90,6 +97,7 @@ function finish(progress) {
 
 async function run(session) {
   $("intro").hidden = true;
+  await runTutorial(session);
   $("stage").hidden = false;
   // Until the first query is on screen the stage says so (rendering can take seconds).
   $("stage-wait").hidden = false;
@@ -118,6 +126,7 @@ async function run(session) {
     $("stage").dataset.kind = query.kind;
     const view = query.kind === "feedback" ? feedback : preference;
     (view === feedback ? preference : feedback).hide();
+    showQuestion(query);
     const shownAt = new Date().toISOString();
     const answer = await view.ask(query);
     outbox.add({
@@ -128,6 +137,7 @@ async function run(session) {
       answered_at: new Date().toISOString(),
       playback_position_s: answer.position,
     });
+    await practiceResult(query, answer.body);
     view.waiting(true);
     const ack = await outbox.flush();
     if (ack) setProgress(ack.progress);
