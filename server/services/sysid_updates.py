@@ -37,6 +37,7 @@ from server.schemas import StudyConfig
 from server.services import jobs
 from server.services.blobs import npy_bytes, npy_load
 from server.services.job_keys import JobKey
+from server.services.si_start import start_model
 from server.services.streams import seq_of, stream_budget
 from server.services.studies import candidate_values, default_clip_ticks, study_config
 from server.services.versions import latest_version, new_version
@@ -212,6 +213,7 @@ def _first_version(
     probe = probe_rollout(task, session.true_phi, middle, session.seed, None)
     session.probe_slices = npy_bytes(probe)
     model, label = initial_si_model(task, len(cands), probe, session.seed, settings)
+    label = start_model(model, label, study_config(session.study))
     est, belief = _estimate(model, session)
     mv = new_version(
         db,
