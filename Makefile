@@ -8,7 +8,7 @@ NODE_STAMP := node_modules/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: serve test test-faults lint bench figures clean
+.PHONY: serve test test-interop test-faults lint bench figures clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -25,6 +25,22 @@ serve: $(STAMP)
 
 test: lint
 	$(BIN)/pytest -q -n 2
+
+# The imitation adapter (interop/) in a second virtualenv: imitation 1.0.1 pins gymnasium
+# ~0.29, which ours cannot share. torch first, pinned, so pip takes the local CPU wheel
+# (a looser pin downloads a multi-GB CUDA build); then the tests marked `interop`, which
+# `make test` leaves out.
+INTEROP_VENV := build/venv-interop
+INTEROP_STAMP := $(INTEROP_VENV)/.installed
+
+$(INTEROP_STAMP):
+	test -x $(INTEROP_VENV)/bin/python || $(PY) -m venv $(INTEROP_VENV)
+	$(INTEROP_VENV)/bin/pip install --quiet torch==2.13.0
+	$(INTEROP_VENV)/bin/pip install --quiet imitation==1.0.1 pyarrow
+	touch $(INTEROP_STAMP)
+
+test-interop: $(STAMP) $(INTEROP_STAMP)
+	COACHLAB_INTEROP_PYTHON=$(INTEROP_VENV)/bin/python $(BIN)/pytest -q -m interop tests/interop
 
 # The repeated kill -9 test at full count (12 kills) on SQLite and PostgreSQL, and the
 # Schemathesis run with more examples; `make test` runs 4 kills on SQLite.
@@ -52,4 +68,4 @@ figures: $(STAMP)
 	$(BIN)/coachlab experiment fig6 --out results/fig6
 
 clean:
-	rm -rf $(VENV) node_modules results .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(INTEROP_VENV) node_modules results .pytest_cache .mypy_cache .ruff_cache

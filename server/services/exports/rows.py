@@ -50,12 +50,13 @@ def _iso(t: datetime | None) -> str | None:
 
 
 def session_ids(factory: sessionmaker[Session], study_id: str) -> list[str]:
-    """The study's sessions, oldest first, read in a transaction of their own."""
+    """The study's sessions, oldest first, read in a transaction of their own. Pooled
+    sessions (made ahead of a join, no participant yet) are no one's data."""
     with factory() as db:
         ids = list(
             db.scalars(
                 select(StudySession.id)
-                .where(StudySession.study_id == study_id)
+                .where(StudySession.study_id == study_id, StudySession.pooled.is_(False))
                 .order_by(StudySession.created_at, StudySession.id)
             )
         )

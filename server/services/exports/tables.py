@@ -31,7 +31,7 @@ from sqlalchemy import (
 from sqlalchemy import Table as SqlTable
 from sqlalchemy.orm import Session
 
-from server.models import Base, Participant, Query
+from server.models import Base, Participant, Query, StudySession
 
 SECRET = re.compile(r"hash|seal|salt|secret|token|password", re.IGNORECASE)
 """Names of what never leaves the store: token and join-key hashes, sealed tokens,
@@ -105,6 +105,10 @@ class ExportTable:
         elif "query_id" in cols:
             queries = select(Query.id).where(Query.session_id == session_id)
             stmt = stmt.where(cols.query_id.in_(queries))
+        elif self.name == "participants":
+            # Not those a pooled session holds for a join that has not come yet.
+            pooled = select(StudySession.participant_id).where(StudySession.pooled.is_(True))
+            stmt = stmt.where(cols.study_id == study_id, cols.id.not_in(pooled))
         elif "study_id" in cols:
             stmt = stmt.where(cols.study_id == study_id)
         else:
