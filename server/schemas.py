@@ -520,6 +520,11 @@ class PoolPublic(BaseModel):
     """Sessions waiting in the pool."""
     ready: int
     """Of those, sessions whose first query is ready: a join gets a query at once."""
+    clips: int
+    """Preference clips of the study's sessions (pooled ones included)."""
+    cached_clips: int
+    """Of those, clips taken from the content-keyed clip cache instead of rendered."""
+    clip_cache_hit_rate: float | None
 
 
 class StudiesPublic(BaseModel):
@@ -881,3 +886,57 @@ class StudyQualityPublic(BaseModel):
     alpha_units: int
     """Shared queries α is read on (two or more sessions answered each)."""
     sessions: list[SessionQualityPublic]
+
+
+# -- Session replay (the dashboard's timeline, `server.services.replay`) ---------------------
+
+
+class TimelineAnswer(BaseModel):
+    kind: AnswerKind
+    feedback: int | None
+    choice: int | None
+    """Position of the chosen clip."""
+    clip_id: str | None
+    shown_at: datetime | None
+    answered_at: datetime | None
+    """Client clock, as reported."""
+    response_s: float | None
+    """answered_at - shown_at (the participant's own clock, so no network delay)."""
+
+
+class TimelineAfter(BaseModel):
+    """The session's model once the answer was applied."""
+
+    model_version: int
+    estimate: float | None
+    """SI: the estimate of φ."""
+    abs_error: float | None
+    """SI: |estimate - true φ|."""
+    coverage: float | None
+    """COACH: the grid's coverage after the step."""
+
+
+class TimelineEntry(BaseModel):
+    query_id: str
+    seq: int
+    kind: QueryKind
+    role: str
+    """A QueryRole (only 'learn' answers feed the models)."""
+    clips: list[ClipPublic]
+    """As the participant got them (same URLs, same order)."""
+    candidates: list[float] | None
+    """Preference: the φ each clip's controller believed, in clip order (hidden from the
+    participant)."""
+    answer: TimelineAnswer | None
+    after: TimelineAfter | None
+    """None until the answer's update is applied (and for answers that feed no model)."""
+
+
+class SessionTimelinePublic(BaseModel):
+    session_id: str
+    study_id: str
+    task: Task
+    status: SessionStatus
+    true_phi: float | None
+    entries: list[TimelineEntry]
+    """Every query the participant was shown, in order."""

@@ -14,10 +14,10 @@ from __future__ import annotations
 import secrets
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import Integer, cast, func, select
 from sqlalchemy.orm import Session
 
-from server.models import Participant, Query, Study, StudySession, utcnow
+from server.models import Clip, Participant, Query, Study, StudySession, utcnow
 from server.payloads import InitJob, SessionState
 from server.schemas import PoolPublic, StudyConfig
 from server.security import hash_token, new_token
@@ -110,7 +110,8 @@ def top_up(db: Session, study: Study, cfg: StudyConfig | None = None) -> int:
 
 
 def state(db: Session, study: Study) -> PoolPublic:
-    """How many sessions wait in `study`'s pool, and how many of them are ready."""
+    """How many sessions wait in `study`'s pool, how many of them are ready, and how
+    many of the study's preference clips the clip cache gave."""
     pooled = select(StudySession.id).where(
         StudySession.study_id == study.id, StudySession.pooled.is_(True)
     )
@@ -123,4 +124,24 @@ def state(db: Session, study: Study) -> PoolPublic:
         )
         or 0
     )
-    return PoolPublic(size=study_config(study).speed.pool_size, pooled=int(n), ready=int(ready))
+    clips, cached = cache_stats(db, study.id)
+    return PoolPublic(
+        size=study_config(study).speed.pool_size,
+        pooled=int(n),
+        ready=int(ready),
+        clips=clips,
+        cached_clips=cached,
+        clip_cache_hit_rate=round(cached / clips, 4) if clips else None,
+    )
+
+
+def cache_stats(db: Session, study_id: str) -> tuple[int, int]:
+    """(preference clips of `study_id`'s sessions, of which taken from the clip cache)."""
+    row = db.execute(
+        select(func.count(), func.coalesce(func.sum(cast(Clip.cached, Integer)), 0))
+        .select_from(Clip)
+        .join(Query, Query.id == Clip.query_id)
+        .join(StudySession, StudySession.id == Query.session_id)
+        .where(StudySession.study_id == study_id, Clip.candidate_index.is_not(None))
+    ).one()
+    return int(row[0]), int(row[1])

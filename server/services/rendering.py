@@ -7,17 +7,27 @@ committed on its own, so the COACH worker can promote a branch the moment it exi
 from __future__ import annotations
 
 import base64
+import functools
+import hashlib
+import json
 import time
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import select, update
+from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.clips import FeedbackGrid, FeedbackSimulator, FilmedPreference, PreferenceSimulator
 from core.render.encode import Clip as RenderedClip
 from core.sysid.slices import run_slices
+from core.types import Task
 from server.db import transaction
-from server.models import Clip, Job, Query, StudySession, utcnow
+from server.models import Clip, ClipCacheEntry, Job, Query, StudySession, utcnow
 from server.payloads import (
     ClipPart,
     ClipTruth,
@@ -30,6 +40,7 @@ from server.payloads import (
     StepOutcome,
     StepRow,
 )
+from server.schemas import StudyConfig
 from server.services import jobs
 from server.services.blobs import npy_bytes, npy_load
 from server.services.coach_updates import likely_moves
@@ -41,12 +52,14 @@ from server.services.studies import (
     episode_steps,
     study_config,
 )
+from server.settings import Settings
 from server.statuses import (
     CONTROLLER_PENDING,
     DECIDED,
     SHOWN,
     JobKind,
     JobOp,
+    JobStatus,
     QueryKind,
     QueryStatus,
 )
@@ -214,15 +227,201 @@ def render_feedback(
             )
 
 
+# -- preference clips and the content-keyed clip cache -------------------------------------
+# A preference clip is fully determined by the task, the true φ, the candidate φ the
+# controller believes, the start state (the clip seed), the clip length, the policy and
+# how it is filmed (camera, overlays, fps, resolution, encoder: the code and settings of
+# the pipeline). `clip_key` hashes all of them, so two sessions that need the same clip
+# render it once; what a query needs besides the MP4 (its outcome, its slices) is kept
+# with it (`ClipCacheEntry`).
+
+PIPELINE_PACKAGES = ("clips", "control", "envs", "policy", "render", "sim", "tasks")
+"""core's packages whose code decides a preference clip's frames and outcome."""
+
+
+@functools.cache
+def pipeline_version() -> str:
+    """A hash of the clip pipeline's code (`PIPELINE_PACKAGES`) and MuJoCo's version: a
+    change to a camera, an overlay or the controller gives every clip a new key."""
+    import mujoco
+
+    h = hashlib.sha256(mujoco.__version__.encode())
+    root = resources.files("core")
+    for package in PIPELINE_PACKAGES:
+        for path in sorted(Path(str(root / package)).rglob("*.py")):
+            h.update(path.relative_to(str(root)).as_posix().encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+@functools.cache
+def _file_digest(path: Path, mtime_ns: int, size: int) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def policy_version(task: str, models_dir: Path | None) -> str:
+    """Which π_actual films `task`'s clips: its checkpoint's hash, or 'expert'."""
+    from core.policy.learned import checkpoint_path
+
+    path = checkpoint_path(task, "policy", models_dir)
+    if not path.is_file():
+        return "expert"
+    st = path.stat()
+    return _file_digest(path, st.st_mtime_ns, st.st_size)
+
+
+def clip_start_seed(cfg: StudyConfig, clip_seed: int) -> int:
+    """The start state a preference clip is filmed from: the query's own seed, or with
+    `speed.start_states` N one of N seeded states, so sessions meet the same starts."""
+    n = cfg.speed.start_states
+    if n is None:
+        return clip_seed
+    pool = np.random.default_rng([cfg.seed or 0, 17]).integers(2**31 - 1, size=n)
+    return int(pool[clip_seed % n])
+
+
+def clip_key(
+    settings: Settings,
+    task: str,
+    true_phi: float,
+    candidate: float,
+    start_seed: int,
+    ticks: int | None,
+) -> str:
+    """The content key of one preference clip (see the comment above `pipeline_version`)."""
+    from core.render.renderer import SERVER_FPS, SERVER_PRESET
+
+    parts: dict[str, Any] = {
+        "task": task,
+        "true_phi": float(true_phi).hex(),
+        "candidate": float(candidate).hex(),
+        "start_seed": int(start_seed),
+        "ticks": ticks,
+        "policy": policy_version(task, settings.models_dir),
+        "pipeline": pipeline_version(),
+        "fps": SERVER_FPS,
+        "preset": SERVER_PRESET,
+        "size": [settings.render_width, settings.render_height],
+    }
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class PreferenceClip:
+    """One preference clip as a query stores it: the MP4's row fields, the run's outcome
+    and npy slices; rendered now or taken from the cache (`cached`)."""
+
+    sha256: str
+    size: int
+    frames: int
+    fps: float
+    width: int
+    height: int
+    outcome: dict[str, Any]
+    slices: bytes
+    cached: bool
+
+    @classmethod
+    def filmed(cls, c: FilmedPreference) -> PreferenceClip:
+        slices = run_slices(c.run.outcome.task, c.run.observations, c.run.actions)
+        return cls(
+            c.clip.key,
+            c.clip.path.stat().st_size,
+            c.clip.n_frames,
+            c.clip.fps,
+            c.clip.width,
+            c.clip.height,
+            c.run.outcome.to_dict(),
+            npy_bytes(slices),
+            cached=False,
+        )
+
+    @classmethod
+    def of(cls, e: ClipCacheEntry) -> PreferenceClip:
+        return cls(e.sha256, e.size, e.frames, e.fps, e.width, e.height, e.outcome, e.slices, True)
+
+
+def cached_clip(db: Session, key: str) -> PreferenceClip | None:
+    """The cached clip under `key` (its hit counted), or None."""
+    entry = db.get(ClipCacheEntry, key)
+    if entry is None:
+        return None
+    db.execute(
+        update(ClipCacheEntry).where(ClipCacheEntry.key == key).values(hits=ClipCacheEntry.hits + 1)
+    )
+    return PreferenceClip.of(entry)
+
+
+def remember_clip(db: Session, key: str, clip: PreferenceClip) -> None:
+    """Keep a rendered clip under `key`; a clip another worker stored first wins (the
+    same content either way)."""
+    values = {
+        "key": key,
+        "sha256": clip.sha256,
+        "size": clip.size,
+        "frames": clip.frames,
+        "fps": clip.fps,
+        "width": clip.width,
+        "height": clip.height,
+        "outcome": clip.outcome,
+        "slices": clip.slices,
+        "hits": 0,
+        "created_at": utcnow(),
+    }
+    dialect = db.get_bind().dialect.name
+    ins = pg_insert if dialect == "postgresql" else sqlite_insert
+    db.execute(ins(ClipCacheEntry).values(**values).on_conflict_do_nothing())
+
+
+@dataclass(frozen=True)
+class _ClipSpec:
+    """What a preference query's clips are filmed from (read once per render job)."""
+
+    qid: str
+    task: Task
+    true_phi: float
+    values: list[float]
+    shown: list[int]
+    start_seed: int
+    ticks: int | None
+    done: set[int]
+
+    def key(self, settings: Settings, pos: int) -> str:
+        candidate = self.values[self.shown[pos]]
+        return clip_key(settings, self.task, self.true_phi, candidate, self.start_seed, self.ticks)
+
+
+def _clip_spec(session: StudySession, q: Query) -> _ClipSpec:
+    assert session.true_phi is not None
+    cfg = study_config(session.study)
+    truth = PreferenceTruth.model_validate(q.truth)
+    payload = PreferencePayload.model_validate(q.payload)
+    return _ClipSpec(
+        q.id,
+        cfg.task,
+        session.true_phi,
+        candidate_values(cfg),
+        list(truth.shown),
+        clip_start_seed(cfg, payload.clip_seed),
+        payload.clip_ticks,
+        {int(k) for k in truth.parts or {}},
+    )
+
+
 def render_preference(
-    factory: sessionmaker[Session], job: Job, sim: PreferenceSimulator, controller_label: str
+    factory: sessionmaker[Session],
+    job: Job,
+    sim: PreferenceSimulator,
+    controller_label: str,
+    settings: Settings,
 ) -> None:
     """Render a preference query's clips: all of them, or only `payload["position"]` (one
-    job per clip, so idle render workers render a query's clips in parallel). The query
-    turns ready in the transaction that stores its last clip."""
-    spec = PreferenceRenderJob.model_validate(job.payload)
+    job per clip, so idle render workers render a query's clips in parallel), each taken
+    from the clip cache when it holds it. The query turns ready in the transaction that
+    stores its last clip."""
+    job_spec = PreferenceRenderJob.model_validate(job.payload)
     with transaction(factory) as db:
-        q = db.get(Query, spec.query_id)
+        q = db.get(Query, job_spec.query_id)
         assert q is not None
         if q.status != QueryStatus.RENDERING:
             return
@@ -230,60 +429,116 @@ def render_preference(
         assert session is not None and session.true_phi is not None
         if session.controller == CONTROLLER_PENDING:
             session.controller = controller_label
-        cfg = study_config(session.study)
-        values = candidate_values(cfg)
-        truth = PreferenceTruth.model_validate(q.truth)
-        payload = PreferencePayload.model_validate(q.payload)
-        shown, seed, ticks = list(truth.shown), payload.clip_seed, payload.clip_ticks
-        true_phi, task, qid = session.true_phi, cfg.task, q.id
-        done = {int(k) for k in truth.parts or {}}
-    only = spec.position
-    todo = [p for p in range(len(shown)) if (only is None or p == only) and p not in done]
-    for pos in todo:
+        spec = _clip_spec(session, q)
+    only = job_spec.position
+    todo = [p for p in range(len(spec.shown)) if (only is None or p == only)]
+    for pos in (p for p in todo if p not in spec.done):
+        key = spec.key(settings, pos)
+        with transaction(factory) as db:
+            hit = cached_clip(db, key)
+        if hit is not None:
+            _store_preference_clip(factory, spec, pos, hit, 0.0)
+            continue
         t0 = time.perf_counter()
-        out = sim.film(task, true_phi, values[shown[pos]], seed, max_ticks=ticks)
-        _store_preference_clip(factory, qid, pos, shown, values, out, time.perf_counter() - t0)
+        candidate = spec.values[spec.shown[pos]]
+        out = sim.film(spec.task, spec.true_phi, candidate, spec.start_seed, max_ticks=spec.ticks)
+        clip = PreferenceClip.filmed(out)
+        with transaction(factory) as db:
+            remember_clip(db, key, clip)
+        _store_preference_clip(factory, spec, pos, clip, time.perf_counter() - t0)
 
 
 def _store_preference_clip(
     factory: sessionmaker[Session],
-    qid: str,
+    spec: _ClipSpec,
     pos: int,
-    shown: list[int],
-    values: list[float],
-    c: FilmedPreference,
+    clip: PreferenceClip,
     render_s: float,
 ) -> None:
-    slices = run_slices(c.run.outcome.task, c.run.observations, c.run.actions)
     with transaction(factory) as db:
-        q = db.get(Query, qid, with_for_update=True)
+        q = db.get(Query, spec.qid, with_for_update=True)
         assert q is not None
-        truth = PreferenceTruth.model_validate(q.truth)
-        parts = dict(truth.parts or {})
-        if q.status != QueryStatus.RENDERING or str(pos) in parts:
-            return
-        i = shown[pos]
-        db.add(_clip_row(q.id, pos, c.clip, i))
-        part = {
-            "candidate_index": i,
-            "candidate": values[i],
-            "outcome": c.run.outcome.to_dict(),
-            "slices": base64.b64encode(npy_bytes(slices)).decode(),
-        }
-        parts[str(pos)] = ClipPart.model_validate(part)
-        q.render_s = (q.render_s or 0.0) + render_s
-        truth.parts = parts
-        if len(parts) < len(shown):
-            q.truth = truth.dump()
-            return
-        ordered = [parts[str(p)] for p in range(len(shown))]
-        truth.clips = [
-            ClipTruth(candidate_index=d.candidate_index, candidate=d.candidate, outcome=d.outcome)
-            for d in ordered
-        ]
-        q.truth = truth.dump(exclude={"parts"})
-        q.slices = npy_bytes(
-            np.concatenate([npy_load(base64.b64decode(d.slices)) for d in ordered])
+        if q.status == QueryStatus.RENDERING:
+            _attach_clip(db, q, spec, pos, clip, render_s)
+
+
+def _attach_clip(
+    db: Session, q: Query, spec: _ClipSpec, pos: int, c: PreferenceClip, render_s: float
+) -> None:
+    """Clip `pos` of preference query `q`; the last one turns the query ready."""
+    truth = PreferenceTruth.model_validate(q.truth)
+    parts = dict(truth.parts or {})
+    if str(pos) in parts:
+        return
+    i = spec.shown[pos]
+    db.add(
+        Clip(
+            query_id=q.id,
+            position=pos,
+            sha256=c.sha256,
+            size=c.size,
+            frames=c.frames,
+            fps=c.fps,
+            width=c.width,
+            height=c.height,
+            candidate_index=i,
+            cached=c.cached,
         )
-        q.status = QueryStatus.READY
-        q.ready_at = utcnow()
+    )
+    part = {
+        "candidate_index": i,
+        "candidate": spec.values[i],
+        "outcome": c.outcome,
+        "slices": base64.b64encode(c.slices).decode(),
+    }
+    parts[str(pos)] = ClipPart.model_validate(part)
+    q.render_s = (q.render_s or 0.0) + render_s
+    truth.parts = parts
+    if len(parts) < len(spec.shown):
+        q.truth = truth.dump()
+        return
+    ordered = [parts[str(p)] for p in range(len(spec.shown))]
+    truth.clips = [
+        ClipTruth(candidate_index=d.candidate_index, candidate=d.candidate, outcome=d.outcome)
+        for d in ordered
+    ]
+    q.truth = truth.dump(exclude={"parts"})
+    q.slices = npy_bytes(np.concatenate([npy_load(base64.b64decode(d.slices)) for d in ordered]))
+    q.status = QueryStatus.READY
+    q.ready_at = utcnow()
+
+
+def prefill_from_cache(db: Session, session: StudySession, settings: Settings) -> int:
+    """Attach cached clips to `session`'s preference queries still rendering, in the
+    transaction that proposed them: a query whose clips are all cached is ready at once,
+    with no render job left to run. Returns how many clips came from the cache."""
+    rendering = db.scalars(
+        select(Query).where(
+            Query.session_id == session.id,
+            Query.kind == QueryKind.PREFERENCE,
+            Query.status == QueryStatus.RENDERING,
+        )
+    ).all()
+    n = 0
+    for q in rendering:
+        spec = _clip_spec(session, q)
+        for pos in range(len(spec.shown)):
+            if pos in spec.done:
+                continue
+            hit = cached_clip(db, spec.key(settings, pos))
+            if hit is None:
+                continue
+            _attach_clip(db, q, spec, pos, hit, 0.0)
+            n += 1
+            # Its render job has nothing left to do: done now, never claimed.
+            db.execute(
+                update(Job)
+                .where(
+                    Job.dedupe_key == JobKey.preference_clip(q.id, pos).render(),
+                    Job.status == JobStatus.QUEUED,
+                )
+                .values(status=JobStatus.DONE, finished_at=utcnow())
+            )
+        if n:
+            db.flush()
+    return n

@@ -22,7 +22,7 @@ from core.sysid.queries import AnswerModelFit, select_query
 from core.sysid.slices import slice_dim
 from core.tasks.candidates import CandidateSet
 from core.types import check_task
-from server.models import Answer, Job, ModelVersion, Query, StudySession
+from server.models import Answer, Clip, Job, ModelVersion, Query, StudySession, utcnow
 from server.payloads import (
     AnswerJob,
     PreferencePayload,
@@ -37,12 +37,27 @@ from server.schemas import StudyConfig
 from server.services import jobs
 from server.services.blobs import npy_bytes, npy_load
 from server.services.job_keys import JobKey
+from server.services.known_answers import (
+    catch_candidates,
+    catch_clip_seed,
+    query_role,
+    session_length,
+)
 from server.services.si_start import start_model
 from server.services.streams import seq_of, stream_budget
 from server.services.studies import candidate_values, default_clip_ticks, study_config
 from server.services.versions import latest_version, new_version
 from server.settings import Settings
-from server.statuses import AnswerKind, JobKind, JobOp, ModelKind, QueryKind, QueryStatus
+from server.statuses import (
+    AnswerKind,
+    JobKind,
+    JobOp,
+    ModelKind,
+    QueryKind,
+    QueryRole,
+    QueryStatus,
+    SessionStatus,
+)
 
 
 def si_checkpoint(model: SIModel) -> bytes:
@@ -111,16 +126,30 @@ def _estimate(model: SIModel, session: StudySession) -> tuple[float, list[float]
 
 
 def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -> Query | None:
-    """Preference query `index`, proposed by SI version `mv`, and a render job per clip."""
+    """Preference query `index`, proposed by SI version `mv`, and a render job per clip.
+
+    Its role (`known_answers.query_role`) picks what it shows: SI's proposal (learn), the
+    nearest and farthest candidates with a study-wide clip seed (practice, catch), or an
+    earlier answered query's clips again (repeat: ready at once, nothing to render)."""
     cfg = study_config(session.study)
-    if index >= stream_budget(cfg.mode, QueryKind.PREFERENCE, cfg.budget):
+    if index >= stream_budget(cfg.mode, QueryKind.PREFERENCE, session_length(cfg)):
         return None
     rng = np.random.default_rng([session.seed, 13, index])
-    shown = _shown(db, session, cfg, mv, rng)
+    earlier = _repeatable(db, session)
+    role = query_role(cfg, session.seed, QueryKind.PREFERENCE, index, can_repeat=bool(earlier))
+    if role == QueryRole.REPEAT:
+        return _repeat(db, session, mv, index, earlier[int(rng.integers(len(earlier)))])
+    if role == QueryRole.LEARN:
+        shown = _shown(db, session, cfg, mv, rng)
+        clip_seed = int(rng.integers(2**31 - 1))
+    else:
+        assert session.true_phi is not None
+        shown = catch_candidates(candidate_values(cfg), session.true_phi, cfg.n_way, rng)
+        clip_seed = catch_clip_seed(cfg, _known_answer_count(db, session))
     payload = PreferencePayload(
         index=index,
         n=cfg.n_way,
-        clip_seed=int(rng.integers(2**31 - 1)),
+        clip_seed=clip_seed,
         clip_ticks=cfg.clip_ticks or default_clip_ticks(cfg.task),
     )
     q = Query(
@@ -129,6 +158,7 @@ def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -
         branch=-1,
         kind=QueryKind.PREFERENCE,
         status=QueryStatus.RENDERING,
+        role=role,
         model_version_id=mv.id,
         payload=payload.dump(),
         truth=PreferenceTruth(shown=shown).dump(),
@@ -138,6 +168,74 @@ def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -
     for pos in range(cfg.n_way):  # one job per clip: render workers share a query
         job = PreferenceRenderJob(op=JobOp.PREFERENCE, query_id=q.id, position=pos)
         jobs.enqueue(db, JobKind.RENDER, session.id, JobKey.preference_clip(q.id, pos), job.dump())
+    return q
+
+
+def _repeatable(db: Session, session: StudySession) -> list[Query]:
+    """The session's answered learn preferences, in order: what a repeat may re-show."""
+    return list(
+        db.scalars(
+            select(Query)
+            .where(
+                Query.session_id == session.id,
+                Query.kind == QueryKind.PREFERENCE,
+                Query.role == QueryRole.LEARN,
+                Query.status == QueryStatus.ANSWERED,
+            )
+            .order_by(Query.seq)
+        ).all()
+    )
+
+
+def _known_answer_count(db: Session, session: StudySession) -> int:
+    """Practice and catch preferences proposed so far (numbers the next catch's clips)."""
+    return len(
+        db.scalars(
+            select(Query.id).where(
+                Query.session_id == session.id,
+                Query.kind == QueryKind.PREFERENCE,
+                Query.role.in_((QueryRole.CATCH, QueryRole.PRACTICE)),
+            )
+        ).all()
+    )
+
+
+def _repeat(db: Session, session: StudySession, mv: ModelVersion, index: int, src: Query) -> Query:
+    """Preference query `index` showing `src`'s clips again (the same content-addressed
+    files, the same order), ready at once."""
+    cfg = study_config(session.study)
+    payload = PreferencePayload.model_validate({**src.payload, "index": index, "repeat_of": src.id})
+    q = Query(
+        session_id=session.id,
+        seq=seq_of(cfg.mode, QueryKind.PREFERENCE, index),
+        branch=-1,
+        kind=QueryKind.PREFERENCE,
+        status=QueryStatus.READY,
+        role=QueryRole.REPEAT,
+        model_version_id=mv.id,
+        payload=payload.dump(),
+        truth=dict(src.truth),
+        slices=src.slices,
+        ready_at=utcnow(),
+        render_s=0.0,
+    )
+    db.add(q)
+    db.flush()
+    for c in src.clips:
+        db.add(
+            Clip(
+                query_id=q.id,
+                position=c.position,
+                sha256=c.sha256,
+                size=c.size,
+                frames=c.frames,
+                fps=c.fps,
+                width=c.width,
+                height=c.height,
+                candidate_index=c.candidate_index,
+            )
+        )
+    db.flush()
     return q
 
 
@@ -194,6 +292,10 @@ def sysid_job(db: Session, job: Job, settings: Settings, probe_rollout: Any) -> 
         _apply_preference(db, session, payload.answer_id)
     else:
         _first_version(db, session, settings, probe_rollout)
+    from server.services.rendering import prefill_from_cache
+
+    # Clips other sessions rendered already: the new query may be ready in this transaction.
+    prefill_from_cache(db, session, settings)
 
 
 def _first_version(
@@ -240,6 +342,12 @@ def _apply_preference(db: Session, session: StudySession, answer_id: str) -> Non
     assert q is not None and q.slices is not None
     parent = latest_version(db, session.id, ModelKind.SI)
     assert parent is not None and parent.weights is not None
+    if q.role != QueryRole.LEARN or session.status == SessionStatus.SCREENED_OUT:
+        # Kept, never learnt from: no version; the next query comes from the same one.
+        if answer.applied_at is None:
+            answer.applied_at = utcnow()
+            _propose(db, session, parent, PreferencePayload.model_validate(q.payload).index + 1)
+        return
     model = si_from_bytes(parent.weights)
     loss = _fine_tune(session, model, answer, PreferenceTruth.model_validate(q.truth).shown)
     est, belief = _estimate(model, session)

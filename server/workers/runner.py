@@ -265,7 +265,9 @@ class RenderRole(Role):
             render_feedback(self.worker.factory, job, self._feedback, labels.label("wipe"))
         else:
             task = self._task_of(job)
-            render_preference(self.worker.factory, job, self._preference, labels.label(task))
+            render_preference(
+                self.worker.factory, job, self._preference, labels.label(task), self.settings
+            )
 
     def _task_of(self, job: Job) -> str:
         """A session's task never changes: asked once per session, not once per clip."""

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from fastapi.testclient import TestClient
 
+from server.services.plots import PlotCache
 from tests.support.server import Workers, feedback_study, post_answer
 
 
@@ -14,7 +17,7 @@ def _poll(client: TestClient, researcher: dict[str, str], url: str, etag: str | 
         headers["If-None-Match"] = etag
     r = client.get(url, headers=headers)
     if r.status_code == 304:
-        assert r.content == b"" and r.headers["etag"] == etag
+        assert etag is not None and r.content == b"" and r.headers["etag"] == etag
         return etag
     assert r.status_code == 200 and r.content.startswith(b"\x89PNG"), r.text[:200]
     assert r.headers["cache-control"] == "private, no-cache"
@@ -32,7 +35,12 @@ def test_an_open_dashboard_draws_each_plot_once_per_data_change(
         sid_of[r["token"]] = r["session_id"]
         tokens.append(r["token"])
     workers.drain()
-    cache = lambda: client.app.state.plot_cache  # noqa: E731  (made on the first plot)
+    app: Any = client.app
+
+    def cache() -> PlotCache:  # made on the first plot
+        out: PlotCache = app.state.plot_cache
+        return out
+
     kinds = ("coverage", "si")
     urls = [f"/api/v1/sessions/{sid_of[t]}/plots/{k}.png" for t in tokens for k in kinds]
     shown: dict[str, str | None] = dict.fromkeys(urls)

@@ -13,10 +13,10 @@ from tests.support.server import Workers, feedback_study, preference_study
 
 
 def _pool(client: TestClient, researcher: dict[str, str], study_id: str) -> dict[str, int]:
+    """The pool's size, sessions waiting and sessions ready."""
     r = client.get(f"/api/v1/studies/{study_id}/pool", headers=researcher)
     assert r.status_code == 200, r.text
-    out: dict[str, int] = r.json()
-    return out
+    return {k: int(r.json()[k]) for k in ("size", "pooled", "ready")}
 
 
 def test_a_join_claims_a_prepared_session_and_the_pool_is_topped_up(
