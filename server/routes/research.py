@@ -12,8 +12,14 @@ from starlette.background import BackgroundTask
 from server.deps import ResearcherDep, SessionDep
 from server.models import Query, StudySession
 from server.routes.params import PathText, shown
-from server.schemas import ErrorPublic, QueryTruthPublic, SessionPublic, SessionsPublic
-from server.services import plots, research, studies
+from server.schemas import (
+    ErrorPublic,
+    QueryTruthPublic,
+    SessionPublic,
+    SessionsPublic,
+    SessionTimelinePublic,
+)
+from server.services import plots, replay, research, studies
 from server.services.exports import csv_text, jsonl, parquet
 
 router = APIRouter(tags=["research"])
@@ -44,6 +50,17 @@ def list_sessions(study_id: PathText, db: SessionDep, researcher: ResearcherDep)
 @router.get("/sessions/{session_id}", response_model=SessionPublic, responses=ERRORS)
 def get_session(session_id: PathText, db: SessionDep, researcher: ResearcherDep) -> SessionPublic:
     return research.session_public(_owned_session(db, researcher, session_id))
+
+
+@router.get(
+    "/sessions/{session_id}/timeline", response_model=SessionTimelinePublic, responses=ERRORS
+)
+def get_timeline(
+    session_id: PathText, db: SessionDep, researcher: ResearcherDep
+) -> SessionTimelinePublic:
+    """The session's replay: each query shown, its clips as the participant got them, the
+    answer and response time, and the model (SI estimate or coverage) after it."""
+    return replay.session_timeline(db, _owned_session(db, researcher, session_id))
 
 
 @router.get(
