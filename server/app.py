@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.db import make_engine, make_session_factory
 from server.deps import reject_undeclared_query
 from server.middleware import BodyLimit, SecurityHeaders
-from server.routes import clips, health, pages, participant, research, studies
+from server.routes import clips, health, pages, participant, quality, research, studies
 from server.schemas import ErrorPublic, error_reason
 from server.settings import Settings, get_settings
 
@@ -72,6 +72,7 @@ def create_app(
     api.include_router(studies.router)
     api.include_router(participant.router)
     api.include_router(research.router)
+    api.include_router(quality.router)
     api.include_router(clips.router)
 
     api.include_router(health.router)

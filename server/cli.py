@@ -68,6 +68,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--token", default=None, help="researcher token (default COACHLAB_RESEARCHER_TOKEN)"
     )
     sim.add_argument("--json", type=Path, default=None, help="also write the runs as JSON")
+    sim.add_argument(
+        "--crowd",
+        default=None,
+        metavar="MIX",
+        help="a mix of teachers, one session each, e.g. 'perfect:4,wrong:0.3:4,random:4' "
+        "(instead of --teacher/--sessions); then prints the study's reliability ranking",
+    )
+    sim.add_argument(
+        "--out", type=Path, default=None, help="with --crowd: write the ranking as JSON"
+    )
     sim.set_defaults(func=_simulate)
 
     researcher = sub.add_parser("researcher", help="researcher accounts (own tokens and studies)")
@@ -301,6 +311,8 @@ def _simulate(args: argparse.Namespace) -> int:
     from server.simulate import format_curves, simulate
 
     token = args.token or os.environ.get("COACHLAB_RESEARCHER_TOKEN") or Settings().researcher_token
+    if args.crowd is not None:
+        return _simulate_crowd(args, token)
     runs = simulate(
         args.url, args.study, args.teacher, token, args.sessions, args.concurrency, args.seed
     )
@@ -308,3 +320,18 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps([r.__dict__ for r in runs], indent=2) + "\n")
     return 1 if any(r.error for r in runs) else 0
+
+
+def _simulate_crowd(args: argparse.Namespace, token: str) -> int:
+    from server.simulate import format_crowd, parse_crowd, simulate_crowd
+
+    try:
+        crowd = parse_crowd(args.crowd)
+    except ValueError as err:
+        print(f"coachlab simulate: {err}", file=sys.stderr)
+        return 2
+    report = simulate_crowd(args.url, args.study, crowd, token, args.concurrency, args.seed)
+    print(format_crowd(report))
+    if args.out is not None:
+        args.out.write_text(json.dumps(report, indent=2) + "\n")
+    return 1 if any(m["error"] for m in report["members"]) else 0

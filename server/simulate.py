@@ -11,16 +11,22 @@ from __future__ import annotations
 
 import time
 import uuid
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import httpx
 import numpy as np
 
-from core.humans.base import QueryTruth
+from core.humans.base import PreferenceAnswer, QueryTruth
+from core.humans.feedback import ScriptedFeedbackTeacher
 from core.humans.outcomes import ClipOutcome, StepOutcome
-from core.humans.registry import make_feedback_teacher, make_preference_teacher
+from core.humans.registry import (
+    PreferenceTeacherSpec,
+    make_feedback_teacher,
+    make_preference_teacher,
+)
 
 
 @dataclass
@@ -142,7 +148,7 @@ def run_session(
             t = truth.json()
             body: dict[str, Any] = {"answer_id": uuid.uuid4().hex, "query_id": q["id"]}
             if q["kind"] == "feedback":
-                fb_teacher = fb_teacher or make_feedback_teacher(teacher)
+                fb_teacher = fb_teacher or feedback_teacher(teacher)
                 step = StepOutcome(**t["step"])
                 f = fb_teacher.feedback(step, rng)
                 body["feedback"] = int(f)
@@ -153,7 +159,7 @@ def run_session(
                 wall_run = wall_run + 1 if step.wall_bump else 0
                 run.max_wall_run = max(run.max_wall_run, wall_run)
             else:
-                pref_teacher = pref_teacher or make_preference_teacher(teacher)
+                pref_teacher = pref_teacher or preference_teacher(teacher)
                 outcomes = [ClipOutcome.from_dict(c["outcome"]) for c in t["clips"]]
                 truth_q = (
                     None
@@ -245,4 +251,149 @@ def format_curves(runs: list[SessionRun]) -> str:
                 f"  true phi {r.true_phi}; SI error per preference step: "
                 + " ".join(f"{e:.3f}" for e in r.si_error)
             )
+    return "\n".join(lines)
+
+
+# -- a simulated crowd: a mix of teachers, ranked by the server's reliability estimates ----
+
+RANDOM = "random"
+"""A teacher that answers without looking (an inattentive participant)."""
+
+
+@dataclass(frozen=True)
+class RandomTeacher:
+    """A uniformly drawn clip for every preference, a uniformly drawn verdict per step."""
+
+    needs_clips: ClassVar[bool] = True
+
+    def prefer(
+        self,
+        outcomes: Sequence[ClipOutcome],
+        rng: np.random.Generator,
+        truth: QueryTruth | None = None,
+    ) -> PreferenceAnswer:
+        return PreferenceAnswer.choose(int(rng.integers(len(outcomes))))
+
+    def feedback(self, step: StepOutcome, rng: np.random.Generator) -> int:
+        return int(rng.integers(3)) - 1
+
+
+def preference_teacher(spec: str) -> PreferenceTeacherSpec | RandomTeacher:
+    return RandomTeacher() if spec == RANDOM else make_preference_teacher(spec)
+
+
+def feedback_teacher(spec: str) -> ScriptedFeedbackTeacher | RandomTeacher:
+    return RandomTeacher() if spec == RANDOM else make_feedback_teacher(spec)
+
+
+def parse_crowd(spec: str) -> list[tuple[str, int]]:
+    """'perfect:4,wrong:0.3:4,random:4' -> [(teacher spec, count), ...]: each member is a
+    teacher spec and a count after its last ':' (a bpref spec's own commas are kept)."""
+    out: list[tuple[str, int]] = []
+    part = ""
+    for token in spec.split(","):
+        part = f"{part},{token}" if part else token
+        teacher, sep, count = part.strip().rpartition(":")
+        if sep and count.isdigit():
+            if int(count) < 1:
+                raise ValueError(f"crowd {spec!r}: {teacher!r} needs a count of at least 1")
+            preference_teacher(teacher)  # refuse an unknown teacher before anyone joins
+            out.append((teacher, int(count)))
+            part = ""
+    if part or not out:
+        raise ValueError(
+            f"crowd {spec!r}: expected TEACHER:COUNT items separated by commas, e.g. "
+            "'perfect:4,wrong:0.3:4,random:4'"
+        )
+    return out
+
+
+def true_eps(teacher: str, n_way: int) -> float | None:
+    """A teacher's mistake rate as the answer model counts it (None: no single rate)."""
+    name, _, body = teacher.partition(":")
+    if teacher == RANDOM:
+        return (n_way - 1) / n_way
+    if name == "perfect" and not body:
+        return 0.0
+    if name in ("wrong", "mistake", "visible") and body:
+        return float(body)
+    return None
+
+
+def simulate_crowd(
+    url: str,
+    study_id: str,
+    crowd: list[tuple[str, int]],
+    token: str,
+    concurrency: int = 1,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Run every member of `crowd` through the API, then read the study's quality report
+    and rank the sessions by estimated ε (most reliable first) against each teacher's
+    true rate."""
+    teachers = [t for t, k in crowd for _ in range(k)]
+    with ThreadPoolExecutor(max_workers=max(1, concurrency)) as pool:
+        futures = [
+            pool.submit(run_session, url, study_id, t, token, seed + i)
+            for i, t in enumerate(teachers)
+        ]
+        runs = [f.result() for f in futures]
+    research = {"Authorization": f"Bearer {token}"}
+    with httpx.Client(base_url=url, timeout=60.0, headers=research) as client:
+        study = _request(client, "GET", f"/api/v1/studies/{study_id}")
+        study.raise_for_status()
+        quality = _request(client, "GET", f"/api/v1/studies/{study_id}/quality")
+        quality.raise_for_status()
+    n_way = int(study.json()["config"]["n_way"])
+    report = quality.json()
+    rows = {r["session_id"]: r for r in report["sessions"]}
+    members = []
+    for teacher, run in zip(teachers, runs, strict=True):
+        q = rows[run.session_id]
+        truth = true_eps(teacher, n_way)
+        members.append(
+            {
+                "session_id": run.session_id,
+                "teacher": teacher,
+                "answers": q["answered"],
+                "error": run.error,
+                "true_eps": truth,
+                "eps": q["eps"]["mean"],
+                "eps_low": q["eps"]["low"],
+                "eps_high": q["eps"]["high"],
+                "eps_error": None if truth is None else abs(q["eps"]["mean"] - truth),
+                "catch_accuracy": q["catch_accuracy"],
+                "repeat_agreement": q["repeat_agreement"],
+                "status": q["status"],
+            }
+        )
+    members.sort(key=lambda m: m["eps"])
+    for rank, m in enumerate(members, 1):
+        m["rank"] = rank
+    n_random = sum(m["teacher"] == RANDOM for m in members)
+    return {
+        "study_id": study_id,
+        "crowd": [{"teacher": t, "count": k} for t, k in crowd],
+        "alpha": report["alpha"],
+        "alpha_units": report["alpha_units"],
+        "members": members,
+        "random_ranked_last": n_random > 0
+        and all(m["teacher"] == RANDOM for m in members[len(members) - n_random :]),
+    }
+
+
+def format_crowd(report: dict[str, Any]) -> str:
+    lines = [f"{'rank':>4} {'teacher':<14} {'answers':>7} {'eps [95% interval]':<22} truth"]
+    for m in report["members"]:
+        truth = "-" if m["true_eps"] is None else f"{m['true_eps']:.2f}"
+        lines.append(
+            f"{m['rank']:>4} {m['teacher']:<14} {m['answers']:>7} "
+            f"{m['eps']:.3f} [{m['eps_low']:.3f}, {m['eps_high']:.3f}]  {truth}"
+        )
+    alpha = report["alpha"]
+    lines.append(
+        f"random teachers ranked last: {report['random_ranked_last']}; Krippendorff's alpha "
+        + (f"{alpha:.3f}" if alpha is not None else "n/a")
+        + f" on {report['alpha_units']} shared queries"
+    )
     return "\n".join(lines)

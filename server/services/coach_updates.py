@@ -35,11 +35,20 @@ from server.payloads import (
 )
 from server.services import jobs
 from server.services.job_keys import JobKey
+from server.services.known_answers import feedback_plan, session_length
 from server.services.streams import seq_of, stream_budget
 from server.services.studies import episode_steps, study_config
 from server.services.versions import latest_version, new_version
 from server.settings import Settings
-from server.statuses import JobKind, JobOp, ModelKind, QueryKind, QueryStatus
+from server.statuses import (
+    JobKind,
+    JobOp,
+    ModelKind,
+    QueryKind,
+    QueryRole,
+    QueryStatus,
+    SessionStatus,
+)
 
 
 def _grid(session: StudySession) -> tuple[GridSpec, int]:
@@ -64,11 +73,14 @@ def _plan(
     db: Session, session: StudySession, mv: ModelVersion, index: int, state: int
 ) -> Query | None:
     """Pick the move of feedback query `index` by sampling π_abstract(θ of `mv`) at `state`,
-    and make that query: the pre-rendered speculative branch if there, else 'rendering'."""
+    and make that query: the pre-rendered speculative branch if there, else 'rendering'.
+    A practice or catch step makes the move `known_answers.feedback_plan` picks instead."""
     cfg = study_config(session.study)
-    if index >= stream_budget(cfg.mode, QueryKind.FEEDBACK, cfg.budget):
+    length = session_length(cfg)
+    if index >= stream_budget(cfg.mode, QueryKind.FEEDBACK, length):
         return None
     move = planned_move(session, _policy(mv), index, state)
+    role = feedback_plan(cfg, session.seed, _grid(session)[0], index, state)[0]
     seq = seq_of(cfg.mode, QueryKind.FEEDBACK, index)
     siblings = db.scalars(
         select(Query).where(Query.session_id == session.id, Query.seq == seq)
@@ -87,6 +99,7 @@ def _plan(
             branch=move,
             kind=QueryKind.FEEDBACK,
             status=QueryStatus.RENDERING,
+            role=role,
             model_version_id=mv.id,
             payload=FeedbackPlan(index=index).dump(),
             truth=FeedbackTruth().dump(),
@@ -102,6 +115,7 @@ def _plan(
         )
         return chosen
     chosen.model_version_id = mv.id
+    chosen.role = role
     payload = FeedbackPayload.model_validate(chosen.payload)
     payload.planned_state = state
     chosen.payload = payload.dump()
@@ -109,7 +123,7 @@ def _plan(
     chosen.ready_at = now
     db.flush()
     # The next step's state is known now: render its branches ahead of the answer.
-    if index + 1 < stream_budget(cfg.mode, QueryKind.FEEDBACK, cfg.budget):
+    if index + 1 < stream_budget(cfg.mode, QueryKind.FEEDBACK, length):
         jobs.enqueue(
             db,
             JobKind.RENDER,
@@ -122,7 +136,12 @@ def _plan(
 
 def planned_move(session: StudySession, policy: SoftmaxPolicy, index: int, state: int) -> int:
     """The move feedback query `index` makes at `state` under `policy` (seeded per step,
-    so the render worker can tell in advance which branch will be asked for)."""
+    so the render worker can tell in advance which branch will be asked for); a
+    practice or catch step's move is fixed by its role (`known_answers.feedback_plan`)."""
+    cfg = study_config(session.study)
+    known = feedback_plan(cfg, session.seed, _grid(session)[0], index, state)[1]
+    if known is not None:
+        return known
     return policy.sample(state, np.random.default_rng([session.seed, 11, index]))
 
 
@@ -168,7 +187,8 @@ def likely_moves(
     answer = (
         db.scalar(select(Answer).where(Answer.query_id == prev.id)) if prev is not None else None
     )
-    if prev is None or (answer is not None and mv.answer_id == answer.id):
+    applied = answer is not None and mv.answer_id == answer.id
+    if prev is None or applied or not _feeds(session, prev):
         return [int(planned_move(session, policy, index, state))]
     if answer is not None and answer.feedback is not None:
         known = _coach_step(session, mv, prev, answer.feedback)[0]
@@ -179,6 +199,12 @@ def likely_moves(
         m = int(planned_move(session, pol, index, state))
         votes[m] = votes.get(m, 0) + 1
     return sorted(votes, key=lambda m: -votes[m])  # stable: ties keep the guess order
+
+
+def _feeds(session: StudySession, q: Query) -> bool:
+    """Whether the answer to `q` updates π_abstract: a learn step of a session not
+    screened out (the others' answers are kept, never learnt from)."""
+    return q.role == QueryRole.LEARN and session.status != SessionStatus.SCREENED_OUT
 
 
 def _feedback_guesses(prev: Query) -> tuple[int, int, int]:
@@ -233,12 +259,19 @@ def _apply_feedback(db: Session, session: StudySession, answer_id: str) -> None:
     assert q is not None and answer.feedback is not None
     parent = latest_version(db, session.id, ModelKind.COACH)
     assert parent is not None
+    step = FeedbackPayload.model_validate(q.payload)
+    if not _feeds(session, q):
+        # Kept, never learnt from: no version; the step still happened on the desk.
+        if answer.applied_at is None:
+            answer.applied_at = utcnow()
+            _record_coverage(session, step.row)
+            _plan(db, session, parent, step.index + 1, next_state_after(session, q))
+        return
     policy, trace = _coach_step(session, parent, q, answer.feedback)
     params = CoachParams(policy=policy.to_dict())
     if _coach_cfg(session).trace_decay > 0:
         params.trace = trace.tolist()
     mv = new_version(db, session, ModelKind.COACH, parent, answer, params=params.dump())
-    step = FeedbackPayload.model_validate(q.payload)
     _record_coverage(session, step.row)
     _plan(db, session, mv, step.index + 1, next_state_after(session, q))
 
