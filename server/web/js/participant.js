@@ -1,9 +1,11 @@
 // Participant flow: consent, then queries until the budget is spent, then a thank-you.
 
 import { ApiError, Unreachable, request, sleep } from "./api.js";
+import { joinRefusal, leave, linkStops, recruitmentBody, wireDecline } from "./crowd.js";
 import { FeedbackView } from "./feedback.js";
 import { newAnswerId, Outbox } from "./outbox.js";
 import { PreferenceView } from "./preference.js";
+import { askQuestionnaire } from "./questionnaire.js";
 import { showQuestion } from "./question.js";
 import { practiceResult, runTutorial } from "./tutorial.js";
 
@@ -42,7 +44,7 @@ async function join() {
     sessionStorage.setItem(keyName, joinKey);
   }
   const { data } = await request("POST", `/studies/${encodeURIComponent(studyId)}/join`, {
-    body: { join_key: joinKey },
+    body: { join_key: joinKey, ...recruitmentBody() },
   });
   const session = {
     token: data.token,
@@ -86,9 +88,12 @@ async function nextQuery(token, views) {
   }
 }
 
-function finish(progress) {
+async function finish(session, progress) {
   $("stage").hidden = true;
+  // The study's questionnaire first; then the platform's completion URL, if it has one.
+  if (progress.questionnaire_pending) progress = await askQuestionnaire(session.token);
   $("done").hidden = false;
+  if (leave(progress)) return;
   $("completion-code").textContent = progress.completion_code || "—";
   setProgress(progress);
   // The answer buttons are gone: the thank-you takes the focus (and is read out).
@@ -118,7 +123,7 @@ async function run(session) {
   for (;;) {
     const next = await nextQuery(session.token, views);
     setProgress(next.progress);
-    if (next.status === "complete") return finish(next.progress);
+    if (next.status === "complete") return finish(session, next.progress);
     $("stage-wait").hidden = true;
     const query = next.query;
     // Which query is on screen: lets tests and assistive tools follow the flow.
@@ -145,6 +150,8 @@ async function run(session) {
 }
 
 function main() {
+  if (linkStops()) return; // an MTurk preview, or a platform link without its ids
+  wireDecline(studyId, showError);
   const saved = sessionStorage.getItem(storeKey);
   const consent = $("consent");
   consent.addEventListener("change", () => {
@@ -172,7 +179,7 @@ function main() {
       showError(
         err instanceof ApiError && err.status === 404
           ? "This study does not exist. Check the link you were given."
-          : `Could not join: ${err.message}`,
+          : (joinRefusal(err) ?? `Could not join: ${err.message}`),
       );
     }
   });
