@@ -34,7 +34,7 @@ from server.payloads import (
     update_job,
 )
 from server.schemas import StudyConfig
-from server.services import jobs
+from server.services import jobs, preference_ahead
 from server.services.blobs import npy_bytes, npy_load
 from server.services.job_keys import JobKey
 from server.services.known_answers import (
@@ -328,7 +328,7 @@ def _first_version(
         params=SIParams(belief=belief, origin=label).dump(),
     )
     _record_si(session, 0, est)
-    _propose(db, session, mv, 0)
+    preference_ahead.propose_next(db, session, mv, 0, _propose)
 
 
 def _apply_preference(db: Session, session: StudySession, answer_id: str) -> None:
@@ -346,7 +346,8 @@ def _apply_preference(db: Session, session: StudySession, answer_id: str) -> Non
         # Kept, never learnt from: no version; the next query comes from the same one.
         if answer.applied_at is None:
             answer.applied_at = utcnow()
-            _propose(db, session, parent, PreferencePayload.model_validate(q.payload).index + 1)
+            nxt = PreferencePayload.model_validate(q.payload).index + 1
+            preference_ahead.propose_next(db, session, parent, nxt, _propose)
         return
     model = si_from_bytes(parent.weights)
     loss = _fine_tune(session, model, answer, PreferenceTruth.model_validate(q.truth).shown)
@@ -364,7 +365,7 @@ def _apply_preference(db: Session, session: StudySession, answer_id: str) -> Non
     )
     index = PreferencePayload.model_validate(q.payload).index
     _record_si(session, index + 1, est)
-    _propose(db, session, mv, index + 1)
+    preference_ahead.propose_next(db, session, mv, index + 1, _propose)
 
 
 def _fine_tune(

@@ -1,0 +1,78 @@
+"""Preference queries planned one answer ahead: ready at the answer, replanned when not."""
+
+from __future__ import annotations
+
+import uuid
+from typing import Any
+
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.models import ModelVersion, Query
+from server.services.preference_ahead import AHEAD_BRANCH
+from server.settings import Settings
+from server.workers.runner import Worker
+from tests.support.server import Workers, preference_study
+
+
+def _ready(client: TestClient, me: dict[str, str]) -> dict[str, Any]:
+    r = client.get("/api/v1/session/next", headers=me)
+    assert r.status_code == 200 and r.json()["status"] == "ready", r.text
+    q: dict[str, Any] = r.json()["query"]
+    return q
+
+
+def _tie(client: TestClient, me: dict[str, str], q: dict[str, Any]) -> None:
+    body = {"answer_id": uuid.uuid4().hex, "query_id": q["id"], "preference": {"kind": "tie"}}
+    assert client.post("/api/v1/session/answers", json=body, headers=me).status_code == 201
+
+
+def _queries(factory: sessionmaker[Session], sid: str) -> list[tuple[int, int, str, int]]:
+    """(seq, branch, status, number of the SI version that planned it), in seq order."""
+    with factory() as db:
+        rows = db.execute(
+            select(Query.seq, Query.branch, Query.status, ModelVersion.number)
+            .join(ModelVersion, ModelVersion.id == Query.model_version_id)
+            .where(Query.session_id == sid)
+            .order_by(Query.seq, Query.branch)
+        ).all()
+    return [(int(s), int(b), str(st), int(n)) for s, b, st, n in rows]
+
+
+def test_the_next_preference_is_ready_before_the_answer_and_replanned_when_it_is_not(
+    client: TestClient,
+    researcher: dict[str, str],
+    workers: Workers,
+    factory: sessionmaker[Session],
+    settings: Settings,
+) -> None:
+    body = preference_study(budget=4, seed=2, speed={"preference_ahead": True})
+    study = client.post("/api/v1/studies", json=body, headers=researcher).json()
+    r = client.post(f"/api/v1/studies/{study['id']}/join", json={}).json()
+    me, sid = {"Authorization": f"Bearer {r['token']}"}, r["session_id"]
+    workers.drain()
+    # Query 1 was planned with query 0, by the same version, and rendered already.
+    assert _queries(factory, sid) == [(0, -1, "ready", 0), (1, AHEAD_BRANCH, "ready", 0)]
+    q0 = _ready(client, me)
+    _tie(client, me, q0)
+    # No worker has run since the answer: the next query is there at once.
+    q1 = _ready(client, me)
+    assert q1["seq"] == 1 and q1["model_version"] == 0
+    sysid = Worker("sysid", settings, factory)
+    sysid._setup()
+    assert sysid.run_once()  # answer 0: query 1 is kept (ready), query 2 planned by v1
+    assert _queries(factory, sid)[1:] == [
+        (1, AHEAD_BRANCH, "ready", 0),
+        (2, AHEAD_BRANCH, "rendering", 1),
+    ]
+    _tie(client, me, q1)
+    assert sysid.run_once()  # answer 1: query 2 was not ready, so it is planned again
+    assert _queries(factory, sid)[2:] == [
+        (2, AHEAD_BRANCH, "discarded", 1),
+        (2, -1, "rendering", 2),
+        (3, AHEAD_BRANCH, "rendering", 2),
+    ]
+    workers.drain()
+    q2 = _ready(client, me)
+    assert q2["seq"] == 2 and q2["model_version"] == 2  # with the last answer
