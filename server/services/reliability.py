@@ -78,7 +78,8 @@ def rule_broken(cfg: StudyConfig, passed: int, failed: int) -> str | None:
     rules = cfg.quality
     if rules.max_failed_catches is not None and failed >= rules.max_failed_catches:
         return (
-            f"{failed} failed catch queries (the study screens out at {rules.max_failed_catches})"
+            f"{failed} failed catch {'query' if failed == 1 else 'queries'} "
+            f"(the study screens out at {rules.max_failed_catches})"
         )
     n = passed + failed
     low = rules.min_catch_accuracy
