@@ -20,6 +20,7 @@ FIGURES: dict[str, str] = {
     "fig6": "core.experiments.fig6",
     "teacher-bias": "core.experiments.teacher_bias",
     "efficiency": "core.experiments.efficiency",
+    "legibility": "core.experiments.legibility",
 }
 
 

@@ -37,7 +37,7 @@ from PIL import Image
 Frame = NDArray[np.uint8]
 SpecKey = str | Mapping[str, Any]
 
-ENCODING_VERSION = 1
+ENCODING_VERSION = 2
 """Bump when the encoding or the look of clips changes: spec-keyed names change with it."""
 PARTIAL_PREFIX = ".partial-"
 MIN_FPS, MAX_FPS = 1, 60

@@ -8,6 +8,7 @@ worker thread: a GL context is current on one thread at a time.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
@@ -15,7 +16,7 @@ from typing import Any
 
 import mujoco
 
-from core.render.camera import DEFAULT_CAMERA, CameraLike, resolve_camera
+from core.render.camera import DEFAULT_CAMERA, CameraLike, Inset, camera_inset, resolve_camera
 from core.render.decor import GOAL_RGBA, GridDecor, add_disc, add_grid, tint_geom
 from core.render.encode import (
     Clip,
@@ -27,7 +28,7 @@ from core.render.encode import (
     load_clip,
     spec_digest,
 )
-from core.render.overlay import draw_force_bar, force_rgba
+from core.render.overlay import INSET_BORDER, draw_force_bar, force_rgba
 from core.sim.scene import Scene
 from core.tasks import task_spec
 
@@ -51,6 +52,10 @@ DEFAULT_SLICES = 12
 """Cylinder/capsule tessellation (MuJoCo's default is 28): ~1.5x faster, links still round."""
 
 
+INSET_MARGIN = 4
+"""Pixels between the frame's corner and an inset's picture: a 2-pixel border on even
+pixels (H.264's 4:2:0 chroma blocks), so the desk's colour does not bleed into it."""
+
 PLAIN_PLANE_RGBA = (0.6, 0.6, 0.62, 1.0)
 """The floor's colour without its checker texture."""
 
@@ -63,6 +68,24 @@ def untextured_planes(scene: mujoco.MjvScene) -> None:
         g = scene.geoms[i]
         if g.type == mujoco.mjtGeom.mjGEOM_PLANE:
             g.rgba[:] = PLAIN_PLANE_RGBA
+
+
+SHADOW_RGBA = (0.05, 0.05, 0.07, 0.85)
+
+
+def hide_arm(mj_scene: mujoco.MjvScene, scene: Scene) -> None:
+    """Make the arm's links invisible in this frame (a view from above would show their
+    top, not the cube): every model geom on a moving body but the tool and the cube."""
+    body_of = scene.model.geom_bodyid
+    keep = {0, scene.cube_body}
+    for i in range(mj_scene.ngeom):
+        g = mj_scene.geoms[i]
+        if (
+            g.objtype == mujoco.mjtObj.mjOBJ_GEOM
+            and g.objid != scene.tool_geom
+            and int(body_of[g.objid]) not in keep
+        ):
+            g.rgba[3] = 0.0
 
 
 def measured_force(scene: Scene) -> float:
@@ -91,6 +114,7 @@ class ClipRenderer:
         slices: int = DEFAULT_SLICES,
         textures: bool = True,
         encoder: str = "auto",
+        insets: bool = True,
     ) -> None:
         self.clip_dir = Path(clip_dir)
         self.width, self.height = check_size(width, height)
@@ -107,6 +131,8 @@ class ClipRenderer:
         self.msaa_samples = msaa_samples
         self.slices = slices
         self.textures = textures
+        self.insets = insets
+        """Draw a preset's close inset view (`core.render.camera.Inset`); off for ablations."""
         self.encoder = encoder
         """x264 in-process (PyAV) or in an ffmpeg subprocess: see `core.render.encode`."""
         self._option = mujoco.MjvOption()
@@ -118,16 +144,20 @@ class ClipRenderer:
         self._renderers: dict[tuple[int, int, int], tuple[mujoco.MjModel, mujoco.Renderer]] = {}
 
     # -- renderers --------------------------------------------------------------------
-    def renderer_for(self, model: mujoco.MjModel) -> mujoco.Renderer:
-        """The cached renderer for `model` at this size; opens one on first use."""
-        key = (id(model), self.width, self.height)
+    def renderer_for(
+        self, model: mujoco.MjModel, size: tuple[int, int] | None = None
+    ) -> mujoco.Renderer:
+        """The cached renderer for `model` at this size (or `size`, an inset's); opens
+        one on first use."""
+        width, height = (self.width, self.height) if size is None else size
+        key = (id(model), width, height)
         hit = self._renderers.get(key)
         if hit is not None:
             return hit[1]
         vis = model.vis.global_
         # The offscreen buffer must hold the frame; widen the model's if asked for more.
-        vis.offwidth = max(int(vis.offwidth), self.width)
-        vis.offheight = max(int(vis.offheight), self.height)
+        vis.offwidth = max(int(vis.offwidth), width)
+        vis.offheight = max(int(vis.offheight), height)
         # Multisampling and tessellation are read once, when the GL context is made:
         # set ours for the context only and leave the model as it was.
         q = model.vis.quality
@@ -138,7 +168,7 @@ class ClipRenderer:
             max(4, self.slices * 2 // 3),
         )
         try:
-            renderer = mujoco.Renderer(model, self.height, self.width)
+            renderer = mujoco.Renderer(model, height, width)
         finally:
             q.offsamples, q.numslices, q.numstacks = saved
         self._renderers[key] = (model, renderer)
@@ -146,10 +176,9 @@ class ClipRenderer:
         return renderer
 
     def release(self, model: mujoco.MjModel) -> None:
-        """Close the renderer of `model` (when its env is discarded)."""
-        hit = self._renderers.pop((id(model), self.width, self.height), None)
-        if hit is not None:
-            hit[1].close()
+        """Close the renderers of `model`, frame and insets (when its env is discarded)."""
+        for key in [k for k in self._renderers if k[0] == id(model)]:
+            self._renderers.pop(key)[1].close()
 
     def close(self) -> None:
         for _, renderer in self._renderers.values():
@@ -190,25 +219,74 @@ class ClipRenderer:
         `force` (N) colours the tool and fills the force bar; by default it is read
         from the contacts now. `grid` draws the cells; `goal_xy` a goal disc on the desk.
         """
-        renderer = self.renderer_for(scene.model)
-        cam = resolve_camera(scene.model, self.camera if camera is None else camera)
-        renderer.update_scene(scene.data, camera=cam, scene_option=self._option)
+        camera = self.camera if camera is None else camera
         f = measured_force(scene) if force is None else float(force)
-        mj_scene = renderer.scene
+        renderer = self.renderer_for(scene.model)
+        image = self._render(renderer, scene, resolve_camera(scene.model, camera), f, grid, goal_xy)
+        inset = camera_inset(camera) if self.insets else None
+        if inset is not None:
+            self._paste_inset(image, scene, inset, f, grid, goal_xy)
+        if self.force_bar:
+            draw_force_bar(image, f, nominal_force)
+        return image
+
+    def _render(
+        self,
+        renderer: mujoco.Renderer,
+        scene: Scene,
+        cam: mujoco.MjvCamera | str,
+        force: float,
+        grid: GridDecor | None,
+        goal_xy: tuple[float, float] | None,
+    ) -> Frame:
+        renderer.update_scene(scene.data, camera=cam, scene_option=self._option)
+        self._decorate(renderer.scene, scene, force, grid, goal_xy)
+        image: Frame = renderer.render()
+        return image
+
+    def _decorate(
+        self,
+        mj_scene: mujoco.MjvScene,
+        scene: Scene,
+        force: float,
+        grid: GridDecor | None,
+        goal_xy: tuple[float, float] | None,
+    ) -> None:
         if not self.textures:
             untextured_planes(mj_scene)
         if self.tint_tool:
-            tint_geom(mj_scene, scene.tool_geom, force_rgba(f))
+            tint_geom(mj_scene, scene.tool_geom, force_rgba(force))
         if grid is not None:
             add_grid(mj_scene, grid, scene.desk_height)
         if goal_xy is not None:
             add_disc(
                 mj_scene, (goal_xy[0], goal_xy[1], scene.desk_height + 0.003), 0.012, GOAL_RGBA
             )
-        image: Frame = renderer.render()
-        if self.force_bar:
-            draw_force_bar(image, f, nominal_force)
-        return image
+
+    def _paste_inset(
+        self,
+        image: Frame,
+        scene: Scene,
+        inset: Inset,
+        force: float,
+        grid: GridDecor | None,
+        goal_xy: tuple[float, float] | None,
+    ) -> None:
+        """Render the inset view and paste it, framed, into the top-left corner."""
+        w, h = inset.size(self.width)
+        renderer = self.renderer_for(scene.model, (w, h))
+        renderer.update_scene(scene.data, camera=inset.mjv_camera(scene), scene_option=self._option)
+        mj_scene = renderer.scene
+        self._decorate(mj_scene, scene, force, grid, goal_xy)
+        if inset.xray:
+            hide_arm(mj_scene, scene)
+        if inset.shadow:
+            x, y = scene.tool_pos[:2]
+            add_disc(mj_scene, (float(x), float(y), scene.desk_height + 0.0008), 0.02, SHADOW_RGBA)
+        small: Frame = renderer.render()
+        m = INSET_MARGIN
+        image[m - 2 : m + h + 2, m - 2 : m + w + 2] = INSET_BORDER
+        image[m : m + h, m : m + w] = small
 
     # -- clips ------------------------------------------------------------------------
     def settings(self) -> dict[str, Any]:
@@ -218,7 +296,8 @@ class ClipRenderer:
             "width": self.width,
             "height": self.height,
             "fps": self.fps,
-            "camera": cam if isinstance(cam, str) else cam.__dict__,
+            "camera": cam if isinstance(cam, str) else dataclasses.asdict(cam),
+            "insets": self.insets,
             "force_bar": self.force_bar,
             "tint_tool": self.tint_tool,
             "crf": self.crf,

@@ -86,7 +86,9 @@ def test_a_wall_bump_is_half_a_second_of_a_still_arm(
     assert step.transition.wall_bump and step.ticks == 0 and aenv.tool_xy == before
     assert filmed.clip.n_frames == frames and filmed.clip.duration_s == WALL_BUMP_S
     decoded = decoded_frames(filmed.clip.path)
-    assert all(changed_fraction(f, decoded[0]) < 0.001 for f in decoded)
+    # x264 refines a still picture over its frames; the force bar's labels have the
+    # sharpest edges, ~0.1 % of the pixels. A moving arm changes several times that.
+    assert all(changed_fraction(f, decoded[0]) < 0.002 for f in decoded)
 
 
 def test_cells_are_tinted_as_the_sponge_wipes_them(

@@ -121,7 +121,7 @@ def test_renderer_is_reused_across_clips(tmp_path: Path, wipe_env: WipeEnv) -> N
         first = r.renderer_for(wipe_env.scene.model)
         r.write_clip([r.frame(wipe_env.scene) for _ in range(2)])
         r.write_clip([r.frame(wipe_env.scene) for _ in range(3)])
-        assert r.renderers_created == 1
+        assert r.renderers_created == 2  # the frame's and its grid inset's, both kept
         assert r.renderer_for(wipe_env.scene.model) is first
         # The model's own visual settings are untouched by the renderer's choices.
         assert wipe_env.scene.model.vis.quality.offsamples == 4

@@ -1,0 +1,246 @@
+"""Legibility as a number: can a teacher that sees only the pixels answer like the truth?
+
+Clips are filmed by the server's own pipeline (`PreferenceSimulator.film` on the render
+worker's renderer: 320x240, 10 fps, x264, the task's camera and inset) and judged by the
+pixel teacher (`core.humans.pixel`) from their MP4 bytes alone.
+
+1. Agreement. For true φ drawn from the continuous range Φ covers and one clip seed
+   each, every candidate's clip is filmed once; for every pair of candidates the pixel
+   teacher's choice (the better-looking clip) is compared with the paper's perfect
+   teacher's (the candidate closer to the truth; equidistant pairs are left out), by the
+   pair's gap in candidate steps ("1", "2", "3+"). A pixel "tie" counts as a disagreement.
+2. System ID. Fig 5's protocol (continuous truths, held-out rollouts, the nearest-
+   candidate floor; `core.experiments.fig5`) with the perfect teacher and with the pixel
+   teacher, whose every answer films the query's clips and reads them.
+
+The pixel teacher's colour thresholds and hover scale were set on clips of clip seed 3
+(truths 0.77 and 0.805 m, 0.45 kg); this measurement draws its truths and clip seeds
+from `seed` (other seeds, recorded in the summary).
+
+Outputs: legibility.csv (agreement per pair), legibility_sysid.csv, legibility_agreement.png,
+legibility_sysid.png and summary.json with `agreement.{task}.{gap}` and
+`sysid.{task}.{teacher}.mean_error`.
+"""
+
+from __future__ import annotations
+
+import itertools
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from core.clips import PreferenceSimulator, worker_renderer
+from core.experiments.fig5 import prepare_worlds, run_sessions
+from core.experiments.sysid_common import draw_truths, pyplot, write_csv, write_summary
+from core.humans.base import PreferenceAnswer, QueryTruth
+from core.humans.outcomes import ClipOutcome
+from core.humans.pixel import PixelTeacher
+from core.humans.preference import ClosestCandidateTeacher
+from core.policy.controller import ExpertController, LowLevelController
+from core.policy.learned import load_controller
+from core.sysid.finetune import FinetuneConfig
+from core.tasks import candidates_for
+from core.types import Task
+
+TASKS: tuple[Task, ...] = ("wipe", "push")
+GAPS = ("1", "2", "3+")
+SERVER_SIZE = (320, 240)
+"""The render workers' clip size (the server's default)."""
+
+
+def gap_key(gap: int) -> str:
+    return "3+" if gap >= 3 else str(gap)
+
+
+@contextmanager
+def server_films(controller: LowLevelController, task: Task) -> Iterator[PreferenceSimulator]:
+    """A `PreferenceSimulator` on the render worker's renderer, in a throwaway clip dir."""
+    with (
+        tempfile.TemporaryDirectory(prefix="coachlab-legibility-") as tmp,
+        worker_renderer(tmp, *SERVER_SIZE) as renderer,
+    ):
+        yield PreferenceSimulator(renderer, lambda _task: controller)
+
+
+@dataclass
+class FilmingPixelTeacher:
+    """A `PreferenceTeacher` for Alg 2 loops: it films the query's clips as the server
+    does (the world and candidates come from the query's truth, as the server knows
+    them) and hands only their MP4 bytes to the pixel teacher, which answers."""
+
+    films: PreferenceSimulator
+    task: Task
+    judge: PixelTeacher
+    needs_clips: ClassVar[bool] = False
+
+    def prefer(
+        self,
+        outcomes: Sequence[ClipOutcome],
+        rng: np.random.Generator,
+        truth: QueryTruth | None = None,
+    ) -> PreferenceAnswer:
+        if truth is None:
+            raise ValueError("filming a query needs its candidates and world")
+        seed = int(rng.integers(2**31 - 1))
+        clips = [
+            self.films.film(self.task, truth.true_phi, c, seed).clip.path.read_bytes()
+            for c in truth.candidates
+        ]
+        query = {"kind": "preference", "clips": [{"position": i} for i in range(len(clips))]}
+        return self.judge.prefer(query, clips, rng)
+
+
+def agreement_rows(
+    task: Task, controller: LowLevelController, truths: Sequence[float], seeds: Sequence[int]
+) -> list[dict[str, Any]]:
+    """One row per (truth, candidate pair): the perfect and the pixel teacher's choice."""
+    values = candidates_for(task).values
+    judge = PixelTeacher(task)
+    rows: list[dict[str, Any]] = []
+    with server_films(controller, task) as films:
+        for phi, seed in zip(truths, seeds, strict=True):
+            clips = [films.film(task, phi, float(v), seed).clip.path.read_bytes() for v in values]
+            scores = [o.score for o in judge.outcomes(clips)]
+            for i, j in itertools.combinations(range(len(values)), 2):
+                di, dj = abs(values[i] - phi), abs(values[j] - phi)
+                if abs(di - dj) < 1e-12:
+                    continue
+                perfect = i if di < dj else j
+                pixel = None if scores[i] == scores[j] else (i if scores[i] > scores[j] else j)
+                rows.append(
+                    {
+                        "task": task,
+                        "truth": round(phi, 6),
+                        "clip_seed": seed,
+                        "i": i,
+                        "j": j,
+                        "gap": gap_key(j - i),
+                        "perfect": perfect,
+                        "pixel": pixel,
+                        "agree": pixel == perfect,
+                    }
+                )
+    return rows
+
+
+def agreement(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """{task: {gap: fraction of pairs where the pixel teacher chose as the perfect one}}."""
+    out: dict[str, dict[str, float]] = {}
+    for task in TASKS:
+        out[task] = {}
+        for gap in GAPS:
+            hits = [r["agree"] for r in rows if r["task"] == task and r["gap"] == gap]
+            if hits:
+                out[task][gap] = round(float(np.mean(hits)), 4)
+    return out
+
+
+def sysid_curves(
+    task: Task, quick: bool, seed: int, steps: int, sessions: int
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """{"perfect"|"pixel": (sessions, steps + 1) held-out errors} on the same worlds."""
+    w = prepare_worlds(task, quick, seed, sessions)
+    cfg = FinetuneConfig(sampling="belief")
+    out = {"perfect": run_sessions(w, ClosestCandidateTeacher(), steps, cfg)["heldout"]}
+    with server_films(w.models.controller, task) as films:
+        pixel = FilmingPixelTeacher(films, task, PixelTeacher(task))
+        out["pixel"] = run_sessions(w, pixel, steps, cfg)["heldout"]
+    w.env.close()
+    return out, w.setup
+
+
+def run(out: Path, quick: bool, seed: int) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    n_truths, steps, sessions = (1, 3, 1) if quick else (16, 20, 8)
+    rng = np.random.default_rng(seed + 21)
+    rows: list[dict[str, Any]] = []
+    truths: dict[str, list[float]] = {}
+    for task in TASKS:
+        truths[task] = draw_truths(candidates_for(task), n_truths, rng)
+        clip_seeds = [int(s) for s in rng.integers(2**31 - 1, size=n_truths)]
+        # As fig5's models: the expert in quick runs, π_actual's checkpoint in full ones.
+        controller = ExpertController() if quick else load_controller(task)
+        rows += agreement_rows(task, controller, truths[task], clip_seeds)
+    summary: dict[str, Any] = {"agreement": agreement(rows), "sysid": {}}
+    curve_rows: list[list[Any]] = []
+    setups = {}
+    for task in TASKS:
+        curves, setups[task] = sysid_curves(task, quick, seed, steps, sessions)
+        summary["sysid"][task] = {
+            name: {
+                "mean_error": e.mean(axis=0).round(6).tolist(),
+                "std_error": e.std(axis=0).round(6).tolist(),
+            }
+            for name, e in curves.items()
+        }
+        summary["sysid"][task]["floor"] = round(setups[task]["floor"], 6)
+        final = {name: float(e[:, -1].mean()) for name, e in curves.items()}
+        summary["sysid"][task]["pixel_over_perfect"] = round(final["pixel"] / final["perfect"], 4)
+        for name, e in curves.items():
+            curve_rows += [
+                [task, name, j, k, float(e[j, k])]
+                for j in range(e.shape[0])
+                for k in range(steps + 1)
+            ]
+    summary["pairs"] = {
+        task: {gap: sum(r["task"] == task and r["gap"] == gap for r in rows) for gap in GAPS}
+        for task in TASKS
+    }
+    summary["config"] = {
+        "quick": quick,
+        "seed": seed,
+        "truth_seed": seed + 21,
+        "agreement_truths": {t: [round(v, 6) for v in truths[t]] for t in TASKS},
+        "tuned_on": "clip seed 3, truths 0.77 and 0.805 m (wipe), 0.45 kg (push)",
+        "clips": "PreferenceSimulator.film on worker_renderer 320x240, 10 fps",
+        "sysid_steps": steps,
+        "sysid_sessions": sessions,
+        "sampling": "belief",
+        "heldout": "2 fresh rollouts of each session's world; mean_error is held-out",
+        "setups": setups,
+    }
+    header = ["task", "truth", "clip_seed", "i", "j", "gap", "perfect", "pixel", "agree"]
+    write_csv(out / "legibility.csv", header, [[r[k] for k in header] for r in rows])
+    write_csv(
+        out / "legibility_sysid.csv",
+        ["task", "teacher", "session", "step", "abs_error"],
+        curve_rows,
+    )
+    _plot(out, summary, steps)
+    write_summary(out, summary)
+    return summary
+
+
+def _plot(out: Path, summary: dict[str, Any], steps: int) -> None:
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    width = 0.35
+    for k, task in enumerate(TASKS):
+        vals = [summary["agreement"][task].get(g, np.nan) for g in GAPS]
+        ax.bar(np.arange(len(GAPS)) + (k - 0.5) * width, vals, width, label=task)
+    ax.set_xticks(range(len(GAPS)), [f"gap {g}" for g in GAPS])
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("pixel teacher agrees with perfect")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "legibility_agreement.png", dpi=120)
+    plt.close(fig)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    x = np.arange(steps + 1)
+    for ax, task in zip(axes, TASKS, strict=True):
+        s = summary["sysid"][task]
+        ax.axhline(s["floor"], color="k", ls=":", lw=1, label="floor")
+        for name in ("perfect", "pixel"):
+            ax.plot(x, s[name]["mean_error"], label=name)
+        ax.set_xlabel("preference answers")
+        ax.set_ylabel("held-out |error|")
+        ax.set_title(task)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "legibility_sysid.png", dpi=120)
+    plt.close(fig)
