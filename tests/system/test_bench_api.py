@@ -1,64 +1,64 @@
-"""`coachlab bench api`: registered, participants pace like people, the JSON keys it writes."""
+"""`coachlab bench api`: registered, both participant profiles, and a tiny real run that
+writes the keys the README quotes."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
 
-import pytest
-
-from bench import run as bench_run
+from bench.api import run_bench, study_body
 from coachlab.cli import build_parser
-from server.simulate import Behaviour, SessionRun
+from server.schemas import StudyCreate
+from server.simulate import Behaviour
 
 KEYS = (
     "feedback_wait_p50_s",
     "feedback_wait_p95_s",
     "preference_wait_p50_s",
     "preference_wait_p95_s",
+    "first_query_p95_s",
+    "join_spread_s",
+    "clip_cache_hit_rate",
     "participants_served",
 )
 
 
-def test_bench_api_is_registered() -> None:
-    args = build_parser().parse_args(["bench", "api", "--out", "x.json", "--decide-s", "0.2"])
-    assert args.benchmark == "api" and args.out == Path("x.json") and args.decide_s == 0.2
+def test_bench_api_is_registered_with_both_profiles() -> None:
+    args = build_parser().parse_args(["bench", "api", "--out", "x.json"])
+    assert args.benchmark == "api" and args.out == Path("x.json")
+    assert (args.watch, args.think_s, args.plain) == ("full", 0.5, False)
+    fast = build_parser().parse_args(
+        ["bench", "api", "--out", "x.json", "--think-s", "0.3", "--watch", "none"]
+    )
+    assert (fast.watch, fast.think_s) == ("none", 0.3)
 
 
-def test_participants_watch_the_clip_before_answering() -> None:
+def test_participants_watch_the_clip_before_answering_or_not() -> None:
     q = {"clips": [{"duration_s": 2.0}, {"duration_s": 1.5}]}
     assert Behaviour(watch=True, decide_s=0.5).think_s(q) == 2.5
-    assert Behaviour().think_s(q) == 0.0
+    assert Behaviour(watch=False, decide_s=0.3).think_s(q) == 0.3
 
 
-def test_run_bench_writes_the_keys_and_stops_at_the_first_slow_level(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    class FakeServed:
-        url, token = "http://127.0.0.1:1", "t"
+def test_the_bench_studies_are_valid_and_use_the_speed_features() -> None:
+    body = StudyCreate.model_validate(study_body("b", "both", 8, 4, 1, speed=True))
+    assert body.speed.pool_size == 4 and body.speed.start_states == 8
+    assert body.speed.preference_ahead and body.true_phi.kind == "candidates"
+    plain = StudyCreate.model_validate(study_body("b", "both", 8, 4, 1, speed=False))
+    assert plain.speed.pool_size == 0 and not plain.speed.preference_ahead
 
-        def create_study(self, body: dict[str, Any]) -> str:
-            return str(body["name"])
 
-    @contextmanager
-    def fake_serve(**_: Any) -> Iterator[FakeServed]:
-        yield FakeServed()
-
-    def fake_simulate(url: str, study: str, *a: Any, **kw: Any) -> list[SessionRun]:
-        n = a[2] if len(a) > 2 else 1
-        slow = study == "bench 4 participants"
-        r = SessionRun("s", answers=4, controller="pi_actual")
-        r.feedback_waits = [2.0 if slow else 0.1] * 3
-        r.preference_waits = [0.5] * 3
-        return [r] * n
-
-    monkeypatch.setattr(bench_run, "serve_subprocess", fake_serve)
-    monkeypatch.setattr(bench_run, "simulate", fake_simulate)
-    out = bench_run.run_bench(steps=4, max_participants=8)
-    assert all(k in out for k in KEYS)
-    assert out["feedback_wait_p95_s"] == pytest.approx(0.1)
-    assert out["participants_served"] == 2
-    assert [lv["participants"] for lv in out["levels"]] == [1, 2, 4]
-    assert out["participant_behaviour"]["decide_s"] == 0.5
+def test_a_tiny_fast_run_writes_every_key() -> None:
+    out = run_bench(
+        participants=2,
+        steps=2,
+        max_participants=1,
+        level_budget=2,
+        behaviour=Behaviour(watch=False, decide_s=0.0),
+    )
+    assert all(k in out for k in KEYS), sorted(out)
+    assert out["mix"]["errors"] == []
+    # Both participants found a prepared session: each got a first query.
+    assert out["first_query_p95_s"] is not None and out["join_spread_s"] is not None
+    assert out["feedback_wait_p95_s"] is not None and out["preference_wait_p95_s"] is not None
+    assert 0.0 <= out["clip_cache_hit_rate"] <= 1.0
+    assert [lv["participants"] for lv in out["levels"]] == [1]
+    assert out["participant_behaviour"]["watch"] == "none"
