@@ -13,6 +13,7 @@ import pytest
 
 from tests.browser.conftest import ARTIFACTS, ServerProcess, screenshot
 from tests.browser.helpers import QUERY_TIMEOUT_MS, join_with_keyboard, log_in, wait_done
+from tests.browser.test_pages import axe_violations, describe
 
 pytestmark = pytest.mark.browser
 
@@ -61,6 +62,12 @@ def assert_question_visible(page: Any, text: str) -> None:
     )
     assert where["height"] > 10 and where["top"] >= 0 and where["bottom"] <= where["vh"], where
     assert where["label"] == text
+
+
+def assert_accessible(page: Any) -> None:
+    """No serious or critical axe violation on the screen as it is."""
+    violations = axe_violations(page)
+    assert not violations, describe(violations)
 
 
 def current_query(server: ServerProcess, page: Any, study: str) -> dict[str, Any]:
@@ -127,6 +134,7 @@ def test_tutorial_practice_and_questions_by_keyboard(server: ServerProcess, page
         )
         assert page.inner_text(f"#example-{which}-caption").startswith(which.capitalize())
     screenshot(page, "participant-tutorial")
+    assert_accessible(page)
     page.keyboard.press("Enter")
     page.wait_for_selector("#tutorial", state="hidden")
 
@@ -146,6 +154,7 @@ def test_tutorial_practice_and_questions_by_keyboard(server: ServerProcess, page
         assert page.evaluate("document.activeElement.id") == "practice-next"
         if i == 1:
             screenshot(page, "participant-practice")
+            assert_accessible(page)
         page.keyboard.press("Enter")
         page.wait_for_selector("#practice-result", state="hidden")
 
