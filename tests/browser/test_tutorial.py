@@ -3,31 +3,22 @@ keyboard in a real Chromium against a real `coachlab serve` (clips from its work
 
 from __future__ import annotations
 
-import shutil
 import sqlite3
-from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
 
-from tests.browser.conftest import ARTIFACTS, ServerProcess, screenshot
+from tests.browser.conftest import ServerProcess, screenshot
 from tests.browser.helpers import QUERY_TIMEOUT_MS, join_with_keyboard, log_in, wait_done
 from tests.browser.test_pages import axe_violations, describe
 
 pytestmark = pytest.mark.browser
 
-DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
 FEEDBACK_Q = "Does the sponge move onto a square it has not wiped yet?"
 PREFERENCE_Q = "Which sponge stays on the desk with a gentle press?"
 INSTRUCTIONS = "Watch the sponge: green and the bar at its mark is what we want."
 KEY_OF_VERDICT = {1: "ArrowRight", 0: "ArrowDown", -1: "ArrowLeft"}
-
-
-def publish(name: str) -> None:
-    """Copy a screenshot pair from the artifacts into docs/img (the README shows them)."""
-    for size in ("1280x800", "390x844"):
-        shutil.copyfile(ARTIFACTS / f"{name}-{size}.png", DOCS_IMG / f"{name}-{size}.png")
 
 
 def wait_for_new_query(page: Any, previous: str | None) -> str:
@@ -178,8 +169,6 @@ def test_tutorial_practice_and_questions_by_keyboard(server: ServerProcess, page
         ("learn", "choice"),
     ]
     assert page.js_errors == []
-    for name in ("participant-tutorial", "participant-practice", "participant-question"):
-        publish(name)
 
 
 def test_the_question_set_in_the_dashboard_is_what_the_page_shows(
