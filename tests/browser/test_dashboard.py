@@ -110,6 +110,9 @@ def test_researcher_dashboard_flow(server: ServerProcess, page: Any) -> None:
     with server.api() as c:
         study = next(s for s in c.get("/studies").json()["data"] if s["name"] == "Dashboard study")
     assert study["config"]["grid_rows"] == 3 and study["config"]["budget"] == 4
+    # The form keeps two sessions prepared ahead of joins; the page shows the pool.
+    assert study["config"]["speed"]["pool_size"] == 2
+    page.wait_for_selector("#pool-state:has-text('pool of 2')")
 
     acked = answer_feedback(server, study["id"], 3)
     with server.api() as c:

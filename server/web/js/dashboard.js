@@ -2,6 +2,8 @@
 
 import { ApiError, API, fieldErrors, request } from "./api.js";
 import { textsBody } from "./texts.js";
+import { showReplay } from "./replay.js";
+import { showQuality } from "./quality.js";
 
 const $ = (id) => document.getElementById(id);
 const TOKEN_KEY = "coachlab.researcher";
@@ -9,6 +11,12 @@ let token = sessionStorage.getItem(TOKEN_KEY);
 let selectedStudy = null;
 let selectedSession = null;
 let timer = null;
+/** The export formats a study row offers (docs/exports.md). */
+const EXPORTS = [
+  ["jsonl", "JSON Lines"],
+  ["csv", "CSV"],
+  ["parquet", "Parquet"],
+];
 
 function showError(message) {
   $("error").textContent = message;
@@ -57,7 +65,7 @@ async function download(study, format) {
   const blob = await response.blob();
   const link = document.createElement("a");
   link.href = URL.createObjectURL(blob);
-  link.download = `study-${study.id}.${format}`;
+  link.download = `study-${study.id}.${format === "parquet" ? "parquet.zip" : format}`;
   document.body.append(link);
   link.click();
   link.remove();
@@ -84,10 +92,10 @@ async function refreshStudies() {
     join.append(a);
     const exp = document.createElement("td");
     exp.className = "actions";
-    for (const format of ["jsonl", "csv"]) {
+    for (const [format, label] of EXPORTS) {
       const b = document.createElement("button");
       b.className = "secondary";
-      b.textContent = format === "jsonl" ? "JSON Lines" : "CSV";
+      b.textContent = label;
       b.dataset.export = format;
       b.dataset.focusKey = `export-${study.id}-${format}`;
       b.setAttribute("aria-label", `Export ${study.name} as ${b.textContent}`);
@@ -126,8 +134,21 @@ async function showPlot(img, path) {
   if (old.startsWith("blob:")) URL.revokeObjectURL(old);
 }
 
+/** The selected study's pool (sessions prepared ahead of joins) and clip cache. */
+async function refreshPool() {
+  const { data } = await api("GET", `/studies/${selectedStudy.id}/pool`);
+  const pool = data.size
+    ? `${data.ready} of ${data.pooled} pooled sessions ready (pool of ${data.size})`
+    : "no pool";
+  const rate = data.clip_cache_hit_rate;
+  const cache =
+    rate === null ? "" : ` · clip cache: ${Math.round(100 * rate)} % of ${data.clips} clips`;
+  $("pool-state").textContent = `Ready to join: ${pool}${cache}`;
+}
+
 async function refreshSessions() {
   if (!selectedStudy) return;
+  await refreshPool();
   const { data } = await api("GET", `/studies/${selectedStudy.id}/sessions`);
   const rows = data.data.map((s) => {
     const tr = document.createElement("tr");
@@ -158,12 +179,17 @@ async function refreshSessions() {
     return tr;
   });
   replaceRows($("sessions"), rows);
+  await showQuality(api, selectedStudy.id, $("quality-panel"));
+  $("quality-panel").hidden = false;
   if (!selectedSession && data.data.length) selectedSession = data.data[0].id;
   $("plots").hidden = !selectedSession;
   if (selectedSession) {
     await showPlot($("plot-coverage"), `/sessions/${selectedSession}/plots/coverage.png`);
     await showPlot($("plot-si"), `/sessions/${selectedSession}/plots/si.png`);
+    await showReplay(api, selectedSession, $("replay"));
+    $("replay-session").textContent = `· session ${selectedSession.slice(0, 8)}`;
   }
+  $("replay-panel").hidden = !selectedSession;
 }
 
 function formBody(form) {
@@ -178,6 +204,7 @@ function formBody(form) {
     n_way: num("n_way"),
     p: num("p"),
     budget: num("budget"),
+    speed: { pool_size: num("pool_size") },
     ...textsBody(f),
   };
 }
