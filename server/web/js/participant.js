@@ -171,11 +171,14 @@ function main() {
     return;
   }
   $("start").addEventListener("click", async () => {
+    const label = $("start").textContent;
     $("start").disabled = true;
+    $("start").textContent = "Preparing…"; // from the first moment: the join itself waits
     try {
       start(await join());
     } catch (err) {
       $("start").disabled = false;
+      $("start").textContent = label;
       showError(
         err instanceof ApiError && err.status === 404
           ? "This study does not exist. Check the link you were given."
