@@ -3,7 +3,7 @@ the join rate limit that the join route applies (`limit_join`)."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Request, Response, status
+from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
 
 from server.deps import (
     ParticipantDep,
@@ -37,9 +37,10 @@ def refused(err: JoinRefused) -> HTTPException:
     return HTTPException(err.status, err.reason, headers=headers)
 
 
-def limit_join(request: Request, settings: SettingsDep) -> None:
-    """429 with Retry-After when the client's address (or everyone) joins too fast; before
-    the store is touched, so a refused join writes nothing and renders nothing."""
+async def limit_join(request: Request, settings: SettingsDep) -> None:
+    """429 with Retry-After when the client's address (or everyone) joins too fast: a
+    route dependency, run on the event loop before the route (no I/O, a lock held for
+    microseconds), so a refused join writes nothing and renders nothing."""
     address = request.client.host if request.client is not None else "unknown"
     try:
         app_limiter(request.app.state, settings).admit(address)
@@ -50,18 +51,14 @@ def limit_join(request: Request, settings: SettingsDep) -> None:
 @router.post(
     "/studies/{study_id}/decline",
     response_model=CompletionPublic,
+    dependencies=[Depends(limit_join)],
     responses=ERRORS,
 )
 def decline(
-    study_id: PathText,
-    db: SessionDep,
-    request: Request,
-    settings: SettingsDep,
-    body: DeclineRequest | None = None,
+    study_id: PathText, db: SessionDep, body: DeclineRequest | None = None
 ) -> CompletionPublic:
     """The participant declines consent: recorded as a screened-out session (a crowd study
     answers with its screen-out code and URL), and the platform id cannot start later."""
-    limit_join(request, settings)
     study = db.get(Study, study_id)
     if study is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Request, Response, status
+from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
 from fastapi import Query as QueryParam
 from sqlalchemy.orm import Session
 
@@ -46,20 +46,17 @@ JOIN_ERRORS = {**ERRORS, 429: {"model": ErrorPublic, "description": "joining too
     "/studies/{study_id}/join",
     status_code=status.HTTP_201_CREATED,
     response_model=JoinPublic,
+    # The rate limit runs first, on the event loop: a refused join costs no thread, no
+    # store round trip, and writes nothing.
+    dependencies=[Depends(crowd.limit_join)],
     responses={
         **JOIN_ERRORS,
         200: {"model": JoinPublic, "description": "replayed join (join_key) or resumed session"},
     },
 )
 def join(
-    study_id: PathText,
-    db: SessionDep,
-    request: Request,
-    settings: SettingsDep,
-    response: Response,
-    body: JoinRequest | None = None,
+    study_id: PathText, db: SessionDep, response: Response, body: JoinRequest | None = None
 ) -> JoinPublic:
-    crowd.limit_join(request, settings)  # before the store: a refused join writes nothing
     study = db.get(Study, study_id)
     if study is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")
