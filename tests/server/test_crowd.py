@@ -195,8 +195,10 @@ def _ending(cfg: StudyConfig, status: SessionStatus) -> tuple[str | None, str | 
 
 
 def test_one_mapping_from_status_to_code_and_url() -> None:
-    codes = {"completion_code": "DONE-1", "screen_out_code": "OUT_2"}
-    prolific_cfg = StudyConfig(task="wipe", crowd=CrowdConfig(platform="prolific", **codes))
+    codes: dict[str, Any] = {"completion_code": "DONE-1", "screen_out_code": "OUT_2"}
+    prolific_cfg = StudyConfig(
+        task="wipe", crowd=CrowdConfig.model_validate({"platform": "prolific", **codes})
+    )
     assert _ending(prolific_cfg, SessionStatus.ACTIVE) == (None, None)
     assert _ending(prolific_cfg, SessionStatus.COMPLETE) == (
         "DONE-1",
@@ -206,7 +208,9 @@ def test_one_mapping_from_status_to_code_and_url() -> None:
         "OUT_2",
         "https://app.prolific.com/submissions/complete?cc=OUT_2",
     )
-    own = CrowdConfig(platform="prolific", completion_url="https://lab.example/end/{code}", **codes)
+    own = CrowdConfig.model_validate(
+        {"platform": "prolific", "completion_url": "https://lab.example/end/{code}", **codes}
+    )
     assert _ending(StudyConfig(task="wipe", crowd=own), SessionStatus.COMPLETE)[1] == (
         "https://lab.example/end/DONE-1"
     )
