@@ -39,8 +39,9 @@ def _cpu_ms(fn: Callable[[int], object], repeats: int) -> dict[str, float]:
 
 def clip_cpu_ms(repeats: int = 10, width: int = 320, height: int = 240) -> dict[str, Any]:
     """CPU ms of what a render worker does per clip, warm (envs, GL context, encoder open):
-    `PreferenceSimulator.film` of a wipe clip and `FeedbackSimulator.render_branch` of
-    a move that slides one cell, both with the worker's renderer and π_actual (or the
+    `PreferenceSimulator.film` of a wipe clip and of a push clip (its length varies with
+    the seed: the clip runs until the cube rests) and `FeedbackSimulator.render_branch`
+    of a move that slides one cell, all with the worker's renderer and π_actual (or the
     expert where no checkpoint loads)."""
     if repeats < 1:
         raise ValueError(f"repeats={repeats} must be >= 1")
@@ -63,7 +64,7 @@ def clip_cpu_ms(repeats: int = 10, width: int = 320, height: int = 240) -> dict[
         worker_renderer(tmp, width, height) as renderer,
     ):
         pref = PreferenceSimulator(renderer, controller_for)
-        pref.warm_up(("wipe",))
+        pref.warm_up(("wipe", "push"))
         feedback = FeedbackSimulator(renderer, controller_for("wipe"))
         grid = FeedbackGrid(3, 3, 9)
         state = feedback.initial_state(grid, 0)
@@ -73,13 +74,16 @@ def clip_cpu_ms(repeats: int = 10, width: int = 320, height: int = 240) -> dict[
             lambda i: pref.film("wipe", 0.81, 0.8, i % 3, max_ticks=PREFERENCE_TICKS),
             repeats,
         )
+        push = _cpu_ms(lambda i: pref.film("push", 0.5, 0.4, i % 3), repeats)
         branch = _cpu_ms(
             lambda i: feedback.render_branch(grid, state, moves[i % len(moves)]), repeats
         )
     return {
         "size": [width, height],
         "controller": controllers["wipe"][1],
+        "push_controller": controllers["push"][1],
         "preference_clip_ms": preference,
+        "push_clip_ms": push,
         "feedback_branch_ms": branch,
     }
 

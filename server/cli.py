@@ -59,7 +59,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     sim.add_argument("--url", required=True, help="server base URL, e.g. http://127.0.0.1:8000")
     sim.add_argument("--study", required=True, help="study id")
     sim.add_argument(
-        "--teacher", default="perfect", help="perfect | wrong:W | visible | visible:EPS | bpref:..."
+        "--teacher",
+        default="perfect",
+        help="perfect | wrong:W | visible | visible:EPS | bpref:... | pixel[:EPS|:bpref:...] "
+        "(pixel: judges the clip bytes and the query JSON only)",
     )
     sim.add_argument("--sessions", type=int, default=1)
     sim.add_argument("--concurrency", type=int, default=1)

@@ -2,7 +2,9 @@
 
 Each joins a study, polls for the next query, asks the researcher-only truth
 endpoint what a person would see (the step outcome, or each clip's visible
-outcome), lets a `core.humans` teacher answer, and posts the answer with a
+outcome; the pixel teacher, `--teacher pixel`, asks nothing of it and instead
+downloads the clips by their URLs and reads their frames), lets a `core.humans` teacher
+answer, and posts the answer with a
 client-generated answer id (retried on connection errors: never lost, never
 doubled). Learning curves come from the researcher's session view.
 """
@@ -22,6 +24,7 @@ import numpy as np
 from core.humans.base import PreferenceAnswer, QueryTruth
 from core.humans.feedback import ScriptedFeedbackTeacher
 from core.humans.outcomes import ClipOutcome, StepOutcome
+from core.humans.pixel import PixelTeacher, is_pixel
 from core.humans.registry import (
     PreferenceTeacherSpec,
     make_feedback_teacher,
@@ -109,6 +112,7 @@ def run_session(
         run = SessionRun(joined["session_id"])
         me = {"Authorization": f"Bearer {joined['token']}"}
         fb_teacher = pref_teacher = None
+        judge = PixelTeacher(joined["task"], teacher) if is_pixel(teacher) else None
         wall_run = 0
         deadline = time.monotonic() + timeout_s
         joined_at = time.perf_counter()
@@ -138,43 +142,48 @@ def run_session(
                 waits.append(shown_at - sent_at)
             elif run.first_wait is None:
                 run.first_wait = shown_at - joined_at
-            truth = _request(
-                client,
-                "GET",
-                f"/api/v1/sessions/{run.session_id}/queries/{q['id']}/truth",
-                headers=research,
-            )
-            truth.raise_for_status()
-            t = truth.json()
             body: dict[str, Any] = {"answer_id": uuid.uuid4().hex, "query_id": q["id"]}
-            if q["kind"] == "feedback":
-                fb_teacher = fb_teacher or feedback_teacher(teacher)
-                step = StepOutcome(**t["step"])
-                f = fb_teacher.feedback(step, rng)
-                body["feedback"] = int(f)
+            step: StepOutcome | None = None
+            if judge is not None:  # the pixel teacher: the clips' bytes and this JSON only
+                step = pixel_answer(client, q, judge, rng, body)
+            else:
+                truth = _request(
+                    client,
+                    "GET",
+                    f"/api/v1/sessions/{run.session_id}/queries/{q['id']}/truth",
+                    headers=research,
+                )
+                truth.raise_for_status()
+                t = truth.json()
+                if q["kind"] == "feedback":
+                    fb_teacher = fb_teacher or feedback_teacher(teacher)
+                    step = StepOutcome(**t["step"])
+                    body["feedback"] = int(fb_teacher.feedback(step, rng))
+                else:
+                    pref_teacher = pref_teacher or preference_teacher(teacher)
+                    outcomes = [ClipOutcome.from_dict(c["outcome"]) for c in t["clips"]]
+                    truth_q = (
+                        None
+                        if pref_teacher.needs_clips
+                        else QueryTruth(tuple(c["candidate"] for c in t["clips"]), t["true_phi"])
+                    )
+                    ans = pref_teacher.prefer(outcomes, rng, truth_q)
+                    if ans.is_choice:
+                        assert ans.choice is not None
+                        body["preference"] = {
+                            "kind": "choice",
+                            "clip_id": t["clips"][ans.choice]["clip_id"],
+                        }
+                    else:
+                        body["preference"] = {"kind": ans.kind}
+            if step is not None:
+                f = body["feedback"]
                 if step.step_index == 0 or not run.verdicts_by_episode:
                     run.verdicts_by_episode.append(0)
                     wall_run = 0
                 run.verdicts_by_episode[-1] += f != 0
                 wall_run = wall_run + 1 if step.wall_bump else 0
                 run.max_wall_run = max(run.max_wall_run, wall_run)
-            else:
-                pref_teacher = pref_teacher or preference_teacher(teacher)
-                outcomes = [ClipOutcome.from_dict(c["outcome"]) for c in t["clips"]]
-                truth_q = (
-                    None
-                    if pref_teacher.needs_clips
-                    else QueryTruth(tuple(c["candidate"] for c in t["clips"]), t["true_phi"])
-                )
-                ans = pref_teacher.prefer(outcomes, rng, truth_q)
-                if ans.is_choice:
-                    assert ans.choice is not None
-                    body["preference"] = {
-                        "kind": "choice",
-                        "clip_id": t["clips"][ans.choice]["clip_id"],
-                    }
-                else:
-                    body["preference"] = {"kind": ans.kind}
             think = behaviour.think_s(q) - (time.perf_counter() - shown_at)
             if think > 0:
                 time.sleep(think)
@@ -397,3 +406,33 @@ def format_crowd(report: dict[str, Any]) -> str:
         + f" on {report['alpha_units']} shared queries"
     )
     return "\n".join(lines)
+
+
+# -- the pixel teacher: answers from what the browser receives ----------------------------
+
+
+def pixel_answer(
+    client: httpx.Client,
+    query: dict[str, Any],
+    judge: PixelTeacher,
+    rng: np.random.Generator,
+    body: dict[str, Any],
+) -> StepOutcome | None:
+    """Download the query's clips as the browser does (GET each clip's URL, no token)
+    and let the pixel teacher answer into `body`; the step it saw for a feedback query."""
+    clips = []
+    for c in query["clips"]:
+        r = _request(client, "GET", c["url"])
+        r.raise_for_status()
+        clips.append(r.content)
+    if query["kind"] == "feedback":
+        step = judge.step(query, clips[0])
+        body["feedback"] = int(judge.feedback_teacher.feedback(step, rng))
+        return step
+    ans = judge.prefer(query, clips, rng)
+    if ans.is_choice:
+        assert ans.choice is not None
+        body["preference"] = {"kind": "choice", "clip_id": query["clips"][ans.choice]["id"]}
+    else:
+        body["preference"] = {"kind": ans.kind}
+    return None

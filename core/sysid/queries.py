@@ -56,14 +56,27 @@ class AnswerModel:
     eps: float = 0.1
     tie: float = 0.0
     cant_tell: float = 0.0
+    gap_eps: tuple[float, ...] = ()
+    """Mistake rates of tuples whose two closest candidates are 1, 2, ... steps of Φ apart
+    (the last entry for wider ones): clips of near candidates look alike, so a person
+    errs more on them (`core.experiments.legibility` measures it). Empty: `eps` for all."""
 
     def __post_init__(self) -> None:
-        for name in ("eps", "tie", "cant_tell"):
-            v = getattr(self, name)
+        for name, v in [(n, getattr(self, n)) for n in ("eps", "tie", "cant_tell")] + [
+            ("gap_eps", g) for g in self.gap_eps
+        ]:
             if not (math.isfinite(v) and 0.0 <= v <= 1.0):
                 raise ValueError(f"{name} must be in [0, 1], got {v}")
         if self.tie + self.cant_tell > 1.0:
             raise ValueError(f"tie + cant_tell must be <= 1, got {self.tie} + {self.cant_tell}")
+
+
+def mistake_rate(model: AnswerModel, shown: Sequence[int]) -> float:
+    """The model's mistake rate for a query showing candidate indices `shown`."""
+    if not model.gap_eps:
+        return model.eps
+    gap = int(np.diff(np.sort(np.asarray(shown))).min())
+    return model.gap_eps[min(gap, len(model.gap_eps)) - 1]
 
 
 def cell_points(values: Sequence[float] | FloatArray, m: int = CELL_POINTS) -> FloatArray:
@@ -97,7 +110,8 @@ def outcome_likelihoods(
     """(K, N + 2): P(outcome | φ in cell k); outcomes are the N choices, tie, can't tell."""
     n = len(shown)
     right = closest_fraction(values, shown)
-    choice = (1.0 - model.eps) * right + model.eps * (1.0 - right) / (n - 1)
+    eps = mistake_rate(model, shown)
+    choice = (1.0 - eps) * right + eps * (1.0 - right) / (n - 1)
     k = right.shape[0]
     scale = 1.0 - model.tie - model.cant_tell
     return np.concatenate(
@@ -206,11 +220,15 @@ class AnswerModelFit:
     tie_b: float = 9.5
     cant_a: float = 0.5
     cant_b: float = 9.5
+    gap_floor: tuple[float, ...] = ()
+    """Mistake rates by candidate gap that the fitted ε is never taken below (e.g.
+    `PIXEL_GAP_EPS`, what the clips let a viewer tell apart); empty: one ε for all."""
 
     def model(self) -> AnswerModel:
         tie = self.tie_a / (self.tie_a + self.tie_b)
         cant = self.cant_a / (self.cant_a + self.cant_b)
-        return AnswerModel(self.eps_a / (self.eps_a + self.eps_b), tie, cant)
+        eps = self.eps_a / (self.eps_a + self.eps_b)
+        return AnswerModel(eps, tie, cant, tuple(max(eps, g) for g in self.gap_floor))
 
     def update(
         self,
