@@ -7,8 +7,10 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
+from pathlib import Path
 from typing import Any
 
+import pyarrow.parquet as pq
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select, text
 from sqlalchemy.orm import Session, sessionmaker
@@ -16,6 +18,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.models import Job, Participant, Study, StudySession
 from server.schemas import CrowdConfig, StudyConfig
 from server.services import crowd
+from server.services.exports.parquet import write_parquet
 from server.statuses import SessionStatus
 from tests.support.server import Workers, feedback_study, post_answer
 
@@ -57,7 +60,7 @@ def me(reply: Any) -> dict[str, str]:
 
 
 def test_a_platform_id_is_stored_hashed_under_the_studys_salt(
-    client: TestClient, researcher: dict[str, str], factory: sessionmaker[Session]
+    client: TestClient, researcher: dict[str, str], factory: sessionmaker[Session], tmp_path: Path
 ) -> None:
     hidden = crowd_study(client, researcher)
     clear = crowd_study(client, researcher, crowd={"store_clear_ids": True})
@@ -84,6 +87,14 @@ def test_a_platform_id_is_stored_hashed_under_the_studys_salt(
     with factory() as db:
         dump = repr(db.execute(text("SELECT * FROM participants WHERE platform_id IS NULL")).all())
     assert pid not in dump
+    # The export keeps the platform's study and submission ids, never the salt or the hash.
+    write_parquet(factory, hidden, tmp_path / "export")
+    people = pq.read_table(tmp_path / "export" / "participants.parquet").to_pylist()
+    assert [(p["platform"], p["platform_session_id"]) for p in people] == [("prolific", "sub-1")]
+    assert "platform_id_hash" not in people[0]
+    everything = b"".join(f.read_bytes() for f in (tmp_path / "export").iterdir())
+    assert str(salts[hidden]).encode() not in everything
+    assert str(rows[hidden].platform_id_hash).encode() not in everything
 
 
 def test_a_crowd_study_takes_only_its_platforms_link(

@@ -3,13 +3,16 @@ last query, before the code; validated with reasons; stored once; a retry replay
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
+import pyarrow.parquet as pq
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.models import QuestionnaireAnswer
+from server.services.exports.parquet import write_parquet
 from tests.support.server import Workers, feedback_study, post_answer
 
 ITEMS: list[dict[str, Any]] = [
@@ -43,6 +46,7 @@ def test_the_questionnaire_comes_after_the_last_query_and_before_the_code(
     researcher: dict[str, str],
     workers: Workers,
     factory: sessionmaker[Session],
+    tmp_path: Path,
 ) -> None:
     me = _session(client, researcher)
     got = client.get("/api/v1/session/questionnaire", headers=me).json()
@@ -76,6 +80,11 @@ def test_the_questionnaire_comes_after_the_last_query_and_before_the_code(
     ]
     got = client.get("/api/v1/session/questionnaire", headers=me).json()
     assert got["answered"] is True and got["answers"] == stored
+    # The export's questionnaire table holds the same rows (docs/exports.md).
+    study = client.get("/api/v1/session", headers=me).json()["study_id"]
+    write_parquet(factory, study, tmp_path / "export")
+    exported = pq.read_table(tmp_path / "export" / "questionnaire_answers.parquet").to_pylist()
+    assert [(r["item_id"], r["kind"], r["rating"], r["text"]) for r in exported] == got_rows
 
 
 def test_bad_answers_are_refused_with_every_reason(
