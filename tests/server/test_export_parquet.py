@@ -26,7 +26,17 @@ from server.services.exports.tables import is_secret, without_secrets
 from server.settings import Settings
 from tests.support.server import Workers, post_answer, preference_study
 
-ENTITIES = ("studies", "participants", "sessions", "queries", "clips", "answers", "model_versions")
+ENTITIES = (
+    "studies",
+    "participants",
+    "sessions",
+    "queries",
+    "clips",
+    "answers",
+    "model_versions",
+    "questionnaire_answers",
+    "session_quality",
+)
 
 
 def _join(client: TestClient, study_id: str) -> dict[str, str]:
@@ -83,12 +93,23 @@ def test_parquet_tables_match_the_jsonl_export_and_load_in_pandas_and_datasets(
     assert len(answers) == len(rows) == 4
     assert set(answers["client_id"]) == {row["answer_id"] for row in rows}
     assert set(pd.read_parquet(out / "queries.parquet")["id"]) >= {row["query_id"] for row in rows}
-    assert len(pd.read_parquet(out / "sessions.parquet")) == 3
+    sessions = pd.read_parquet(out / "sessions.parquet")
+    assert len(sessions) == 3
+    # Answer quality per session, beside the entities; the agreement in schema.json.
+    quality = pd.read_parquet(out / "session_quality.parquet").set_index("session_id")
+    assert set(quality.index) == set(sessions["id"])
+    per_session = answers.groupby("session_id").size()
+    assert [int(quality.loc[s, "answered"]) for s in sessions["id"]] == [
+        int(per_session.get(s, 0)) for s in sessions["id"]
+    ]
+    assert quality["eps_mean"].between(0, 1).all() and "alpha" in schema["agreement"]
     for name in ENTITIES:
         table = pd.read_parquet(out / f"{name}.parquet")
         assert schema["tables"][name]["rows"] == len(table)
         assert list(table.columns) == list(schema["tables"][name]["columns"])
         assert not [c for c in table.columns if is_secret(c)], name
+        if not len(table):
+            continue  # datasets refuses an empty file ("corresponds to no data")
         loaded = datasets.Dataset.from_parquet(
             str(out / f"{name}.parquet"), cache_dir=str(tmp_path / "hf")
         )

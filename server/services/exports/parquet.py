@@ -1,5 +1,6 @@
-"""Parquet: one file per entity table (`tables`), `schema.json` beside them, and for the
-`imitation` format the pairwise preferences (`pairs`).
+"""Parquet: one file per entity table (`tables`), the sessions' answer quality
+(`quality`), `schema.json` beside them, and for the `imitation` format the pairwise
+preferences (`pairs`).
 
 Written one session at a time, each session read in a short transaction of its own
 (as the JSON Lines stream is), so a long export never holds SQLite's writer lock.
@@ -21,14 +22,16 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload, sessionmaker, undefer
 
 from core.tasks import TASKS
-from server.models import Query, StudySession
+from server.models import Query, Study, StudySession
 from server.services.exports.fragments import CLIP_EXTRAS, clip_extras
 from server.services.exports.pairs import PAIRS, preference_pairs
+from server.services.exports.quality import QUALITY, quality_rows
 from server.services.exports.rows import session_ids
 from server.services.exports.tables import ExportTable, export_tables, left_out
 
 SCHEMA_VERSION = 1
 PAIRS_TABLE = "preference_pairs"
+QUALITY_TABLE = "session_quality"
 
 
 class _Tables:
@@ -67,6 +70,7 @@ def write_parquet(
     schemas = {t.name: _schema(t) for t in tables}
     if pairs:
         schemas[PAIRS_TABLE] = PAIRS
+    schemas[QUALITY_TABLE] = QUALITY
     sink = _Tables(out, schemas)
     try:
         with factory() as db:
@@ -74,13 +78,20 @@ def write_parquet(
                 if not t.per_session:
                     sink.write(t.name, list(t.rows(db, study_id, None)))
             db.rollback()
-        for sid in session_ids(factory, study_id):
+        ids = session_ids(factory, study_id)
+        for sid in ids:
             with factory() as db:
                 _write_session(db, sink, tables, study_id, sid, pairs)
                 db.rollback()
+        with factory() as db:
+            study = db.get(Study, study_id)
+            assert study is not None
+            rows, agreement = quality_rows(db, study, set(ids))
+            sink.write(QUALITY_TABLE, rows)
+            db.rollback()
     finally:
         sink.close()
-    _write_schema(out, study_id, schemas, sink.counts)
+    _write_schema(out, study_id, schemas, sink.counts, agreement)
     return sink.counts
 
 
@@ -109,7 +120,11 @@ def _write_session(
 
 
 def _write_schema(
-    out: Path, study_id: str, schemas: dict[str, pa.Schema], counts: dict[str, int]
+    out: Path,
+    study_id: str,
+    schemas: dict[str, pa.Schema],
+    counts: dict[str, int],
+    agreement: dict[str, Any],
 ) -> None:
     doc = {
         "format": "coachlab-parquet",
@@ -124,6 +139,7 @@ def _write_schema(
             }
             for name, schema in schemas.items()
         },
+        "agreement": agreement,
         "fragment_fields": {task: list(spec.slice_fields) for task, spec in TASKS.items()},
         "left_out": left_out(),
     }
