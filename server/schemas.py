@@ -509,6 +509,9 @@ class StudyPublic(BaseModel):
     created_at: datetime
     n_sessions: int
     join_path: str
+    platform_link: str | None = None
+    """A crowd study's participant link with the platform's placeholders (Prolific's
+    {{%PROLIFIC_PID%}} ...), to paste into the platform; MTurk appends its own."""
 
 
 class PoolPublic(BaseModel):

@@ -155,6 +155,20 @@ def admit(db: Session, study: Study, cfg: StudyConfig, body: JoinRequest) -> Res
     return Resumed(session, token)
 
 
+PLATFORM_QUERY = {
+    "prolific": "?PROLIFIC_PID={{%PROLIFIC_PID%}}&STUDY_ID={{%STUDY_ID%}}"
+    "&SESSION_ID={{%SESSION_ID%}}",
+    "mturk": "",  # an ExternalQuestion's URL: MTurk appends workerId, assignmentId, hitId
+}
+
+
+def platform_link(study_id: str, cfg: StudyConfig) -> str | None:
+    """The participant page's path to paste into the platform's study settings."""
+    if cfg.crowd is None:
+        return None
+    return f"/join/{study_id}{PLATFORM_QUERY[cfg.crowd.platform]}"
+
+
 def completion_url(crowd: CrowdConfig, code: str, assignment_id: str | None) -> str:
     return crowd.url_template.format(
         code=quote(code, safe=""), assignment_id=quote(assignment_id or "", safe="")

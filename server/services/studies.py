@@ -13,6 +13,7 @@ from core.tasks import candidates_for, task_spec
 from core.tasks.candidates import CandidateSet
 from server.models import Researcher, Study, StudySession
 from server.schemas import StudyConfig, StudyCreate, StudyPublic
+from server.services.crowd import platform_link
 
 
 class StudyInvalid(ValueError):
@@ -136,6 +137,7 @@ def to_public(db: Session, study: Study) -> StudyPublic:
         created_at=study.created_at,
         n_sessions=n,
         join_path=f"/api/v1/studies/{study.id}/join",
+        platform_link=platform_link(study.id, cfg),
     )
 
 

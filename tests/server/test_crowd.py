@@ -101,6 +101,11 @@ def test_a_crowd_study_takes_only_its_platforms_link(
     client: TestClient, researcher: dict[str, str], factory: sessionmaker[Session]
 ) -> None:
     study = crowd_study(client, researcher)
+    link = client.get(f"/api/v1/studies/{study}", headers=researcher).json()["platform_link"]
+    assert link == (
+        f"/join/{study}?PROLIFIC_PID={{{{%PROLIFIC_PID%}}}}&STUDY_ID={{{{%STUDY_ID%}}}}"
+        "&SESSION_ID={{%SESSION_ID%}}"
+    )
     r = join(client, study, None)
     assert r.status_code == 403 and "from Prolific" in r.json()["detail"]
     mturk = {"platform": "mturk", "participant_id": "A1B2C3", "session_id": "3ASSIGN"}
