@@ -66,14 +66,14 @@ def test_known_moves_match_the_grid_world() -> None:
 
 
 def _cfg(**quality: object) -> StudyConfig:
-    return StudyConfig(task="wipe", mode="preference", budget=30, quality=QualityConfig(**quality))
+    return StudyConfig(
+        task="wipe", mode="preference", budget=30, quality=QualityConfig.model_validate(quality)
+    )
 
 
 def test_roles_follow_the_study_rates() -> None:
     cfg = _cfg(catch_rate=0.2, repeat_rate=0.1, practice_preference=2)
-    roles = [
-        query_role(cfg, 5, QueryKind.PREFERENCE, i, can_repeat=i > 3) for i in range(2000)
-    ]
+    roles = [query_role(cfg, 5, QueryKind.PREFERENCE, i, can_repeat=i > 3) for i in range(2000)]
     assert roles[:2] == [QueryRole.PRACTICE, QueryRole.PRACTICE]
     later = roles[4:]
     assert abs(later.count(QueryRole.CATCH) / len(later) - 0.2) < 0.03

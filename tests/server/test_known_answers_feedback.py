@@ -23,7 +23,7 @@ WANTED = [QueryRole.PRACTICE, QueryRole.CATCH, QueryRole.LEARN]
 
 def _study_seed() -> int:
     """A study seed whose first session's steps come as WANTED (see test_quality_screening)."""
-    cfg = StudyConfig(task="wipe", quality=QualityConfig(**QUALITY))
+    cfg = StudyConfig(task="wipe", quality=QualityConfig.model_validate(QUALITY))
     for seed in range(5000):
         s = int(np.random.default_rng([seed, 0]).integers(2**31 - 1))
         if [query_role(cfg, s, QueryKind.FEEDBACK, i) for i in range(3)] == WANTED:
@@ -58,7 +58,7 @@ def test_practice_and_catch_steps_have_obvious_verdicts_and_teach_nothing(
         with factory() as db:
             row = db.get(Query, q["id"])
             assert row is not None and row.role == role
-            before = db.scalar(select(func.count()).where(ModelVersion.session_id == sid))
+            before = db.scalar(select(func.count()).where(ModelVersion.session_id == sid)) or 0
         step = client.get(f"/api/v1/sessions/{sid}/queries/{q['id']}/truth", headers=researcher)
         truth = step.json()["step"]
         verdict = -1 if truth["wall_bump"] else 1 if truth["entered_unwiped"] else 0
@@ -75,7 +75,7 @@ def test_practice_and_catch_steps_have_obvious_verdicts_and_teach_nothing(
         assert r.json()["progress"]["answered"] == i  # the practice step is not counted
         workers.drain()
         with factory() as db:
-            after = db.scalar(select(func.count()).where(ModelVersion.session_id == sid))
+            after = db.scalar(select(func.count()).where(ModelVersion.session_id == sid)) or 0
         assert after - before == (1 if role == QueryRole.LEARN else 0)
     nxt = client.get("/api/v1/session/next", headers=me).json()
     assert nxt["status"] == "complete" and nxt["progress"]["status"] == "complete"

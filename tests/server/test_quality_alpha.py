@@ -25,7 +25,8 @@ def test_alpha_hand_worked_three_coders_with_a_lone_value() -> None:
 
 def test_alpha_extremes() -> None:
     assert krippendorff_alpha([["x", "x"], ["y", "y"], ["x", "x", "x"]]) == pytest.approx(1.0)
-    assert krippendorff_alpha([["x", "y"], ["y", "x"]]) < 0  # systematic disagreement
+    opposed = krippendorff_alpha([["x", "y"], ["y", "x"]])
+    assert opposed is not None and opposed < 0  # systematic disagreement
     assert krippendorff_alpha([["x", "x"], ["x", "x"]]) is None  # no variation to expect
     assert krippendorff_alpha([["x"], []]) is None
 

@@ -29,7 +29,7 @@ WANTED = [QueryRole.PRACTICE, QueryRole.LEARN, QueryRole.REPEAT, QueryRole.CATCH
 def _study_seed() -> int:
     """A study seed whose first session's preference stream opens as WANTED (roles are
     drawn from the session's seed, which a seeded study derives from (seed, 0))."""
-    cfg = StudyConfig(task="wipe", mode="preference", quality=QualityConfig(**QUALITY))
+    cfg = StudyConfig(task="wipe", mode="preference", quality=QualityConfig.model_validate(QUALITY))
     for seed in range(5000):
         s = int(np.random.default_rng([seed, 0]).integers(2**31 - 1))
         roles = [query_role(cfg, s, QueryKind.PREFERENCE, i, can_repeat=i >= 2) for i in range(5)]
