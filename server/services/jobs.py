@@ -151,6 +151,17 @@ def claim(db: Session, kind: str, worker_id: str, lease_s: float) -> Job | None:
     return mark_claimed(db, job, worker_id, now)
 
 
+def peek(db: Session, kind: str, lease_s: float) -> Job | None:
+    """The job `claim` would take next, left as it is (a worker prepares for it)."""
+    return db.scalar(
+        select(Job)
+        .join(StudySession, StudySession.id == Job.session_id)
+        .where(Job.kind == kind, _claimable(db, utcnow(), lease_s))
+        .order_by(StudySession.pooled, Job.id)
+        .limit(1)
+    )
+
+
 def _claimable(db: Session, now: datetime, lease_s: float) -> Any:
     """Queued and due, failed with its next round due, or running under a lease that ran
     out (its worker died)."""

@@ -21,7 +21,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.db import make_engine, make_session_factory, transaction
 from server.models import Job, StudySession
-from server.payloads import FeedbackRenderJob, render_job
+from server.payloads import FeedbackRenderJob, InitJob, render_job, update_job
 from server.services import jobs
 from server.settings import Settings
 from server.statuses import JobKind
@@ -185,6 +185,8 @@ class SysidRole(UpdateRole):
     def setup(self) -> None:
         self._controllers = Controllers(self.settings)
         self._probe_envs: dict[str, Any] = {}
+        self._probes: dict[tuple[Any, ...], Any] = {}
+        """Probe rollouts run ahead of their job (`_prepare_probe`), by arguments."""
 
     def warm_up(self) -> None:
         """Load before the first job what the first answers need: each task's controller
@@ -204,9 +206,41 @@ class SysidRole(UpdateRole):
 
         sysid_updates.sysid_job(db, job, self.settings, self._probe_rollout)
 
+    def run_once(self) -> bool:
+        self._prepare_probe()
+        return super().run_once()
+
+    def _prepare_probe(self) -> None:
+        """A session's first version reads a probe rollout (a whole episode: the slowest
+        part of any sysid job). When that job is next, run the rollout here, before the
+        claim, so the update's transaction (on SQLite, the write lock every other
+        writer waits for) does not hold it meanwhile; the update then finds it made."""
+        from server.services.studies import candidate_values, study_config
+
+        w = self.worker
+        with transaction(w.factory) as db:
+            job = jobs.peek(db, self.kind, self.settings.job_lease_s)
+            if job is None or not isinstance(update_job(job.payload), InitJob):
+                return
+            s = db.get(StudySession, job.session_id)
+            if s is None or s.true_phi is None:
+                return
+            cfg = study_config(s.study)
+            values = candidate_values(cfg)
+            # The arguments `sysid_updates._first_version` asks with (the middle of Φ).
+            args = (cfg.task, s.true_phi, float(values[len(values) // 2]), s.seed, None)
+        if args not in self._probes:
+            if len(self._probes) >= 8:
+                self._probes.clear()
+            self._probes[args] = self._rollout(*args)
+
     def _probe_rollout(
         self, task: str, phi: float, belief: float, seed: int, ticks: int | None
     ) -> Any:
+        made = self._probes.pop((task, phi, belief, seed, ticks), None)
+        return made if made is not None else self._rollout(task, phi, belief, seed, ticks)
+
+    def _rollout(self, task: str, phi: float, belief: float, seed: int, ticks: int | None) -> Any:
         from core.sysid.slices import rollout_slices
         from core.tasks import make_env
 

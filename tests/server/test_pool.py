@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.models import StudySession
 from server.services import jobs
+from server.services.blobs import npy_bytes
+from server.settings import Settings
 from server.statuses import JobKind
+from server.workers.runner import Worker
 from tests.support.server import Workers, feedback_study, preference_study
 
 
@@ -75,3 +80,23 @@ def test_pool_work_ranks_behind_participants(
     with factory() as db:
         is_pooled = dict(db.execute(select(StudySession.id, StudySession.pooled)).tuples().all())
     assert [is_pooled[s] for s in order] == [False, True, True, True]
+
+
+def test_a_first_versions_probe_rollout_runs_before_its_transaction(
+    client: TestClient,
+    researcher: dict[str, str],
+    factory: sessionmaker[Session],
+    settings: Settings,
+) -> None:
+    body = preference_study(seed=4, speed={"pool_size": 1})
+    client.post("/api/v1/studies", json=body, headers=researcher)
+    w = Worker("sysid", settings, factory)
+    w._setup()
+    role: Any = w.role
+    role._prepare_probe()  # the next job is the pooled session's first version
+    assert len(role._probes) == 1
+    made = next(iter(role._probes.values()))
+    assert w.run_once() and role._probes == {}  # taken by the update, not rolled out again
+    with factory() as db:
+        (s,) = db.scalars(select(StudySession)).all()
+        assert s.probe_slices == npy_bytes(made)
