@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=10, help="feedback steps per person")
     parser.add_argument("--flood-joins", type=int, default=500)
     parser.add_argument("--flood-seconds", type=float, default=10.0)
-    parser.add_argument("--spare", type=int, default=2, help="places beyond the participants")
+    parser.add_argument("--spare", type=int, default=0, help="places beyond the participants")
     parser.add_argument("--decide-s", type=float, default=0.5)
     parser.add_argument("--render-workers", type=int, default=2)
 
