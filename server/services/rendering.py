@@ -254,9 +254,8 @@ def pipeline_version() -> str:
     return h.hexdigest()[:16]
 
 
-@functools.cache
-def _file_digest(path: Path, mtime_ns: int, size: int) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+_DIGESTS: dict[tuple[Path, int, int], str] = {}
+"""Checkpoint hashes by (path, mtime, size): read once per version of the file."""
 
 
 def policy_version(task: str, models_dir: Path | None) -> str:
@@ -267,7 +266,10 @@ def policy_version(task: str, models_dir: Path | None) -> str:
     if not path.is_file():
         return "expert"
     st = path.stat()
-    return _file_digest(path, st.st_mtime_ns, st.st_size)
+    stamp = (path, st.st_mtime_ns, st.st_size)
+    if stamp not in _DIGESTS:
+        _DIGESTS[stamp] = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    return _DIGESTS[stamp]
 
 
 def clip_start_seed(cfg: StudyConfig, clip_seed: int) -> int:
