@@ -98,9 +98,9 @@ PUSH = TaskSpec(
     texts=TaskTexts(
         preference_question="Which arm pushes the cube closest to the green target?",
         feedback_question="Is this move a good next step?",
-        instructions="The robot pushes a cube towards a green target on the desk. A good "
-        "push leaves the cube resting on the target: not stopping short of it, not "
-        "sliding past it.",
+        instructions="The robot pushes a cube towards a green target on the desk (the "
+        "close-up at the top left shows both from above). A good push leaves the cube "
+        "resting on the target: not stopping short of it, not sliding past it.",
         good_example="Good: the cube comes to rest on the green target.",
         bad_example="Bad: the cube stops short of the target or slides past it.",
     ),

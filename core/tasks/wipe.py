@@ -85,12 +85,12 @@ WIPE = TaskSpec(
         preference_question="Which arm wipes with a steady, gentle press?",
         feedback_question="Is this move a good next step?",
         instructions="The robot wipes a desk with a sponge. A good wipe keeps the sponge "
-        "on the desk with a gentle, steady press: the sponge shows green and the force bar "
-        "on the right stays near its mark (the small arrow). Grey means the sponge hovers "
-        "above the desk; a bar far past the mark (red at worst) means it presses too hard.",
-        good_example="Good: the sponge is on the desk, pressing gently (green, the bar "
-        "at its mark).",
-        bad_example="Bad: the sponge hovers above the desk (grey, the bar empty). Pressing "
-        "far past the mark is bad too.",
+        "on the desk with a gentle, steady press: the sponge shows green (the close-up at "
+        "the top left shows it touching) and the force band on the right stays near 'aim'. "
+        "Grey means the sponge hovers above the desk; a band far past 'aim' means it "
+        "presses too hard.",
+        good_example="Good: the sponge is on the desk, pressing gently (green, the band at 'aim').",
+        bad_example="Bad: the sponge hovers above the desk (grey, its shadow in the "
+        "close-up, the band empty). Pressing far past 'aim' is bad too.",
     ),
 )

@@ -9,6 +9,7 @@ from typing import Any
 import httpx
 import pytest
 
+from core.tasks import task_spec
 from tests.browser.conftest import ServerProcess, screenshot
 from tests.browser.helpers import QUERY_TIMEOUT_MS, join_with_keyboard, log_in, wait_done
 from tests.browser.test_pages import axe_violations, describe
@@ -17,7 +18,6 @@ pytestmark = pytest.mark.browser
 
 FEEDBACK_Q = "Does the sponge move onto a square it has not wiped yet?"
 PREFERENCE_Q = "Which sponge stays on the desk with a gentle press?"
-INSTRUCTIONS = "Watch the sponge: green and the bar at its mark is what we want."
 KEY_OF_VERDICT = {1: "ArrowRight", 0: "ArrowDown", -1: "ArrowLeft"}
 
 
@@ -108,16 +108,16 @@ def test_tutorial_practice_and_questions_by_keyboard(server: ServerProcess, page
         texts={
             "feedback_question": FEEDBACK_Q,
             "preference_question": PREFERENCE_Q,
-            "instructions": INSTRUCTIONS,
         },
         quality={"practice_feedback": 1, "practice_preference": 1},
     )
     join_with_keyboard(page, server, study)
 
-    # The tutorial: the study's instructions, the good and the bad example, Enter goes on.
+    # The tutorial: the task's instructions (the study sets none), the good and the bad
+    # example, Enter goes on.
     page.wait_for_selector("#tutorial:not([hidden])")
     assert page.evaluate("document.activeElement.id") == "tutorial-start"
-    assert page.inner_text("#tutorial-text") == INSTRUCTIONS
+    assert page.inner_text("#tutorial-text") == task_spec("wipe").texts.instructions
     for which in ("good", "bad"):
         page.wait_for_function(
             "(id) => document.getElementById(id).naturalWidth === 320",
