@@ -5,7 +5,8 @@ and a participant waits for that update and for its clips. With it, when query k
 planned, query k+1 is planned too (by the same SI version) and rendered while the
 participant watches k; at answer k's update query k+1 is
 
-- kept when it is ready already: shown at once, planned WITHOUT answer k (its
+- kept when it is ready already (or shown, even answered: the update may run after
+  the participant moved on): shown at once, planned WITHOUT answer k (its
   `model_version_id`, exported as `planned_with_version`, says by which version);
 - otherwise discarded and planned again with the model that includes answer k: the
   participant would wait for its clips either way (and clips it shares with the
@@ -42,7 +43,7 @@ def _ahead(db: Session, session: StudySession, index: int) -> Query | None:
             Query.session_id == session.id,
             Query.seq == seq,
             Query.branch == AHEAD_BRANCH,
-            Query.status.in_((QueryStatus.RENDERING, QueryStatus.READY)),
+            Query.status != QueryStatus.DISCARDED,
         )
         .with_for_update()  # a render worker turning it ready waits, or is waited for
     )
@@ -57,7 +58,7 @@ def propose_next(
         propose(db, session, mv, index)
         return
     ahead = _ahead(db, session, index)
-    if ahead is not None and ahead.status != QueryStatus.READY:
+    if ahead is not None and ahead.status == QueryStatus.RENDERING:
         ahead.status = QueryStatus.DISCARDED  # not ready: plan it with this answer instead
         db.flush()
         ahead = None

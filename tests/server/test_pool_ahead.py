@@ -76,3 +76,24 @@ def test_the_next_preference_is_ready_before_the_answer_and_replanned_when_it_is
     workers.drain()
     q2 = _ready(client, me)
     assert q2["seq"] == 2 and q2["model_version"] == 2  # with the last answer
+
+
+def test_an_ahead_query_answered_before_the_last_update_stays_the_one_shown(
+    client: TestClient,
+    researcher: dict[str, str],
+    workers: Workers,
+    factory: sessionmaker[Session],
+) -> None:
+    body = preference_study(budget=4, seed=5, speed={"preference_ahead": True})
+    study = client.post("/api/v1/studies", json=body, headers=researcher).json()
+    r = client.post(f"/api/v1/studies/{study['id']}/join", json={}).json()
+    me, sid = {"Authorization": f"Bearer {r['token']}"}, r["session_id"]
+    workers.drain()
+    _tie(client, me, _ready(client, me))
+    _tie(client, me, _ready(client, me))  # query 1 answered before answer 0's update ran
+    workers.drain()
+    live = [(seq, b, st) for seq, b, st, _ in _queries(factory, sid) if st != "discarded"]
+    # One query per position: query 1 is the one answered, never planned a second time.
+    assert [seq for seq, _, _ in live] == [0, 1, 2, 3]
+    assert live[1] == (1, AHEAD_BRANCH, "answered")
+    assert _ready(client, me)["seq"] == 2
