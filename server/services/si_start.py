@@ -17,7 +17,8 @@ def start_model(model: SIModel, origin: str, cfg: StudyConfig) -> str:
     moves the belief from the first answer on (the head's gradient is the trunk's
     features). Measured with the pretrained trunk, a perfect teacher and belief sampling
     (6 sessions a task, seed 0): desk height 27 -> 5 mm in 20 answers, cube mass
-    0.25 -> 0.08 kg; from the pretrained read, 6 -> 1 mm and 0.11 -> 0.02 kg."""
+    0.25 -> 0.08 kg; from the pretrained read, 6 -> 1 mm and 0.11 -> 0.02 kg
+    (`python -m bench.si_prior`)."""
     if cfg.si_start != "prior":
         return origin
     with torch.no_grad():
