@@ -15,7 +15,16 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.db import make_engine, make_session_factory
 from server.deps import reject_undeclared_query
 from server.middleware import BodyLimit, SecurityHeaders
-from server.routes import clips, health, pages, participant, quality, research, studies
+from server.routes import (
+    clips,
+    crowd,
+    health,
+    pages,
+    participant,
+    quality,
+    research,
+    studies,
+)
 from server.schemas import ErrorPublic, error_reason
 from server.settings import Settings, get_settings
 
@@ -71,6 +80,7 @@ def create_app(
     api = APIRouter(prefix="/api/v1", dependencies=[Depends(reject_undeclared_query)])
     api.include_router(studies.router)
     api.include_router(participant.router)
+    api.include_router(crowd.router)  # decline consent, the questionnaire
     api.include_router(research.router)
     api.include_router(quality.router)
     api.include_router(clips.router)

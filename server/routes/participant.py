@@ -182,6 +182,3 @@ def _answer_committed(db: Session, token: str, body: AnswerCreate) -> AnswerPubl
         raise HTTPException(err.status, err.reason) from None
     db.commit()  # acknowledged only once committed
     return out
-
-
-router.include_router(crowd.router)  # decline consent, the questionnaire

@@ -162,6 +162,16 @@ MATRIX: dict[tuple[str, str], Expect] = {
     ("post", "/api/v1/studies/{study_id}/join"): Expect(  # join links are public by design
         "/api/v1/studies/{study}/join", _everyone(201), json=lambda w: {}
     ),
+    # Declining is as public as joining (an open study: a goodbye and no code).
+    ("post", "/api/v1/studies/{study_id}/decline"): Expect(
+        "/api/v1/studies/{study}/decline", _everyone(200), json=lambda w: {}
+    ),
+    ("get", "/api/v1/session/questionnaire"): Expect(
+        "/api/v1/session/questionnaire", _participant_only(200, 200)
+    ),
+    ("post", "/api/v1/session/questionnaire"): Expect(  # the study has none
+        "/api/v1/session/questionnaire", _participant_only(404, 404), json=lambda w: {"answers": {}}
+    ),
     ("get", "/api/v1/session"): Expect(
         "/api/v1/session",
         _participant_only(200, 200),
