@@ -36,8 +36,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--teacher",
         default=None,
         help="fig4b: a preference teacher spec (default 'perfect'); fig5: the teacher "
-        "family, 'perfect' (the closest candidate, wrong level w) or 'visible' (judges "
-        "the clips, mistake rate w)",
+        "family, 'perfect' (the closest candidate, wrong level w), 'visible' (judges "
+        "the clips, mistake rate w) or 'pixel' (judges the filmed clips' MP4 bytes alone, "
+        "mistake rate w)",
     )
     parser.set_defaults(func=_run)
 

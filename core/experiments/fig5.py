@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from core.envs import TaskEnv
+from core.experiments.pixel_films import FilmingPixelTeacher, server_films
 from core.experiments.sysid_common import (
     SessionWorld,
     SysidModels,
@@ -40,10 +41,12 @@ from core.experiments.sysid_common import (
     write_summary,
 )
 from core.humans.base import PreferenceTeacher
+from core.humans.pixel import PixelTeacher
 from core.humans.preference import ClosestCandidateTeacher, ScriptedPreferenceTeacher
 from core.pretrain_cli import nearest_candidate_error
 from core.sysid.finetune import FinetuneConfig, PreferenceSession
 from core.tasks import make_env
+from core.types import check_task
 
 WRONG_LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
 TASK_LABEL = {"wipe": ("desk height", "m"), "push": ("cube mass", "kg")}
@@ -53,6 +56,9 @@ TEACHERS: dict[str, Callable[[float], PreferenceTeacher]] = {
 }
 """Teacher families: level w is the wrong rate of the faked human or the mistake rate of
 the visible-outcome teacher."""
+PIXEL = "pixel"
+"""The pixel teacher (mistake rate w): every answer films the query's clips as the server
+does and judges their MP4 bytes alone (`core.experiments.pixel_films`)."""
 
 
 @dataclass
@@ -122,9 +128,18 @@ def session_errors(
 ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
     """{level: {"heldout"|"own"|"mode": (sessions, steps + 1) errors}} and the setup."""
     w = prepare_worlds(task, quick, seed, sessions)
-    out = {
-        str(wrong): run_sessions(w, TEACHERS[family](wrong), steps, cfg) for wrong in WRONG_LEVELS
-    }
+    if family == PIXEL:  # level w is the pixel teacher's mistake rate; each answer films
+        with server_films(w.models.controller) as films:
+            judges = {v: PixelTeacher(check_task(task), f"pixel:{v}") for v in WRONG_LEVELS}
+            out = {
+                str(wrong): run_sessions(w, FilmingPixelTeacher(films, judge), steps, cfg)
+                for wrong, judge in judges.items()
+            }
+    else:
+        out = {
+            str(wrong): run_sessions(w, TEACHERS[family](wrong), steps, cfg)
+            for wrong in WRONG_LEVELS
+        }
     w.env.close()
     return out, w.setup
 
@@ -132,8 +147,10 @@ def session_errors(
 def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     family = teacher or "perfect"
-    if family not in TEACHERS:
-        raise ValueError(f"fig5 teacher must be one of {sorted(TEACHERS)}, got {family!r}")
+    if family not in (*TEACHERS, PIXEL):
+        raise ValueError(
+            f"fig5 teacher must be one of {sorted((*TEACHERS, PIXEL))}, got {family!r}"
+        )
     steps, sessions = (12, 6) if quick else (30, 40)
     cfg = FinetuneConfig(sampling="belief")
     summary: dict[str, Any] = {"steps": list(range(steps + 1))}

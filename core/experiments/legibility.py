@@ -25,20 +25,15 @@ legibility_sysid.png and summary.json with `agreement.{task}.{gap}` and
 from __future__ import annotations
 
 import itertools
-import tempfile
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 
-from core.clips import PreferenceSimulator, worker_renderer
 from core.experiments.fig5 import prepare_worlds, run_sessions
+from core.experiments.pixel_films import FilmingPixelTeacher, server_films
 from core.experiments.sysid_common import draw_truths, pyplot, write_csv, write_summary
-from core.humans.base import PreferenceAnswer, QueryTruth
-from core.humans.outcomes import ClipOutcome
 from core.humans.pixel import PixelTeacher
 from core.humans.preference import ClosestCandidateTeacher
 from core.policy.controller import ExpertController, LowLevelController
@@ -49,50 +44,10 @@ from core.types import Task
 
 TASKS: tuple[Task, ...] = ("wipe", "push")
 GAPS = ("1", "2", "3+")
-SERVER_SIZE = (320, 240)
-"""The render workers' clip size (the server's default)."""
 
 
 def gap_key(gap: int) -> str:
     return "3+" if gap >= 3 else str(gap)
-
-
-@contextmanager
-def server_films(controller: LowLevelController, task: Task) -> Iterator[PreferenceSimulator]:
-    """A `PreferenceSimulator` on the render worker's renderer, in a throwaway clip dir."""
-    with (
-        tempfile.TemporaryDirectory(prefix="coachlab-legibility-") as tmp,
-        worker_renderer(tmp, *SERVER_SIZE) as renderer,
-    ):
-        yield PreferenceSimulator(renderer, lambda _task: controller)
-
-
-@dataclass
-class FilmingPixelTeacher:
-    """A `PreferenceTeacher` for Alg 2 loops: it films the query's clips as the server
-    does (the world and candidates come from the query's truth, as the server knows
-    them) and hands only their MP4 bytes to the pixel teacher, which answers."""
-
-    films: PreferenceSimulator
-    task: Task
-    judge: PixelTeacher
-    needs_clips: ClassVar[bool] = False
-
-    def prefer(
-        self,
-        outcomes: Sequence[ClipOutcome],
-        rng: np.random.Generator,
-        truth: QueryTruth | None = None,
-    ) -> PreferenceAnswer:
-        if truth is None:
-            raise ValueError("filming a query needs its candidates and world")
-        seed = int(rng.integers(2**31 - 1))
-        clips = [
-            self.films.film(self.task, truth.true_phi, c, seed).clip.path.read_bytes()
-            for c in truth.candidates
-        ]
-        query = {"kind": "preference", "clips": [{"position": i} for i in range(len(clips))]}
-        return self.judge.prefer(query, clips, rng)
 
 
 def agreement_rows(
@@ -102,7 +57,7 @@ def agreement_rows(
     values = candidates_for(task).values
     judge = PixelTeacher(task)
     rows: list[dict[str, Any]] = []
-    with server_films(controller, task) as films:
+    with server_films(controller) as films:
         for phi, seed in zip(truths, seeds, strict=True):
             clips = [films.film(task, phi, float(v), seed).clip.path.read_bytes() for v in values]
             scores = [o.score for o in judge.outcomes(clips)]
@@ -147,8 +102,8 @@ def sysid_curves(
     w = prepare_worlds(task, quick, seed, sessions)
     cfg = FinetuneConfig(sampling="belief")
     out = {"perfect": run_sessions(w, ClosestCandidateTeacher(), steps, cfg)["heldout"]}
-    with server_films(w.models.controller, task) as films:
-        pixel = FilmingPixelTeacher(films, task, PixelTeacher(task))
+    with server_films(w.models.controller) as films:
+        pixel = FilmingPixelTeacher(films, PixelTeacher(task))
         out["pixel"] = run_sessions(w, pixel, steps, cfg)["heldout"]
     w.env.close()
     return out, w.setup

@@ -77,12 +77,6 @@ def decode_frames(mp4: bytes) -> Frames:
 # -- reading the frame's furniture ------------------------------------------------------------
 
 
-def _grey(img: NDArray[Any], lo: float, hi: float, spread: float = 25.0) -> NDArray[np.bool_]:
-    """Pixels of a light grey in [lo, hi] (all channels), nearly colourless."""
-    x = img.astype(np.float32)
-    return (x.min(axis=-1) >= lo) & (x.max(axis=-1) <= hi) & (np.ptp(x, axis=-1) <= spread)
-
-
 def _luma(img: NDArray[Any]) -> NDArray[np.float32]:
     """Brightness (Rec. 601): H.264 keeps it at full resolution, unlike colour."""
     x = img.astype(np.float32)

@@ -26,8 +26,9 @@ def test_quick_run_writes_the_summary_keys(tmp_path: Path) -> None:
             assert len(curve) == summary["config"]["sysid_steps"] + 1
             assert all(np.isfinite(curve))
         # Both curves start from the same pretrained SI in the same worlds.
-        assert summary["sysid"][task]["pixel"]["mean_error"][0] == (
-            summary["sysid"][task]["perfect"]["mean_error"][0]
+        assert (
+            summary["sysid"][task]["pixel"]["mean_error"][0]
+            == (summary["sysid"][task]["perfect"]["mean_error"][0])
         )
     for name in ("legibility.csv", "legibility_sysid.csv", "legibility_agreement.png"):
         assert (tmp_path / name).stat().st_size > 0
@@ -49,3 +50,16 @@ def test_a_gap_aware_answer_model_asks_about_pairs_that_can_be_told_apart() -> N
     assert np.diff(wide)[0] >= 2  # one who confuses neighbours: a pair it can tell apart
     fit = AnswerModelFit(gap_floor=(0.3, 0.0))
     assert fit.model().gap_eps == (0.3, fit.model().eps)
+
+
+def test_fig5_takes_the_pixel_teacher_family() -> None:
+    from core.experiments.fig5 import WRONG_LEVELS, session_errors
+    from core.sysid.finetune import FinetuneConfig
+
+    errs, _ = session_errors(
+        "wipe", True, 0, steps=1, sessions=1, cfg=FinetuneConfig(sampling="belief"), family="pixel"
+    )
+    assert set(errs) == {str(w) for w in WRONG_LEVELS}
+    # Every level starts from the same SI in the same world and takes one filmed answer.
+    assert len({float(e["heldout"][0, 0]) for e in errs.values()}) == 1
+    assert all(e["heldout"].shape == (1, 2) for e in errs.values())

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from core.clips import FeedbackGrid, FeedbackSimulator, PreferenceSimulator, worker_renderer
+from core.humans.feedback import ScriptedFeedbackTeacher
 from core.humans.outcomes import StepOutcome
 from core.humans.pixel import (
     PixelTeacher,
@@ -23,6 +24,7 @@ from core.humans.pixel import (
 from core.humans.preference import BPrefTeacher, ScriptedPreferenceTeacher
 from core.policy.controller import ExpertController
 from core.tasks.wipe import WIPE_NOMINAL_FORCE
+from core.types import Task
 
 SEED = 11
 """A clip seed the pixel teacher was not tuned on (its thresholds: clip seed 3)."""
@@ -34,7 +36,7 @@ def films(tmp_path_factory: pytest.TempPathFactory) -> Iterator[PreferenceSimula
         yield PreferenceSimulator(renderer, lambda _task: ExpertController())
 
 
-def mp4(films: PreferenceSimulator, task: str, truth: float, candidate: float) -> bytes:
+def mp4(films: PreferenceSimulator, task: Task, truth: float, candidate: float) -> bytes:
     return films.film(task, truth, candidate, SEED).clip.path.read_bytes()
 
 
@@ -115,7 +117,7 @@ def test_specs() -> None:
     assert is_pixel("pixel") and is_pixel("pixel:0.2") and not is_pixel("perfect")
     assert PixelTeacher("wipe").preference == ScriptedPreferenceTeacher()
     assert PixelTeacher("push", "pixel:0.2").preference == ScriptedPreferenceTeacher(0.2)
-    assert PixelTeacher("push", "pixel:0.2").feedback_teacher.mistake_rate == 0.2
+    assert PixelTeacher("push", "pixel:0.2").feedback_teacher == ScriptedFeedbackTeacher(0.2)
     bpref = PixelTeacher("wipe", "pixel:bpref:beta=2,eps=0.1").preference
     assert bpref == BPrefTeacher(beta=2.0, mistake_rate=0.1)
     with pytest.raises(ValueError, match="answers from the truth"):
