@@ -70,11 +70,9 @@ def preference_dataset(export_dir: Path) -> tuple[PreferenceDataset, dict[str, A
 def reward_net_for(dataset: PreferenceDataset) -> BasicRewardNet:
     """A reward net over the fragments' observation and action sizes."""
     first = dataset.fragments1[0]
-    box = {"low": -np.inf, "high": np.inf, "dtype": np.float32}
-    return BasicRewardNet(
-        spaces.Box(shape=first.obs.shape[1:], **box),
-        spaces.Box(shape=first.acts.shape[1:], **box),
-    )
+    obs = spaces.Box(low=-np.inf, high=np.inf, shape=first.obs.shape[1:], dtype=np.float32)
+    acts = spaces.Box(low=-np.inf, high=np.inf, shape=first.acts.shape[1:], dtype=np.float32)
+    return BasicRewardNet(obs, acts)
 
 
 def train_one_step(dataset: PreferenceDataset, seed: int = 0) -> dict[str, Any]:

@@ -20,7 +20,7 @@ from tests.support.harness import serve_env, serve_subprocess
 ROOT = Path(__file__).resolve().parents[2]
 INTEROP_PYTHON = Path(
     os.environ.get("COACHLAB_INTEROP_PYTHON", ROOT / "build" / "venv-interop" / "bin" / "python")
-)
+).absolute()  # not resolve(): the venv's python is a link to the base interpreter
 ADAPTER = ROOT / "interop" / "imitation_adapter.py"
 
 pytestmark = pytest.mark.interop
