@@ -3,11 +3,13 @@ handed to the participant with the join and with every query."""
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 from fastapi.testclient import TestClient
 
-from core.tasks import task_spec
+from core.tasks import TASKS, task_spec
+from server.schemas import StudyTexts
 from tests.support.server import Workers, feedback_study, preference_study
 
 
@@ -81,3 +83,10 @@ def test_bad_texts_are_refused_with_the_field_named(
         assert r.status_code == 422, (texts, r.text)
         assert reason in r.text, (texts, r.text)
     assert client.get("/api/v1/studies", headers=researcher).json()["count"] == 0
+
+
+def test_every_tasks_default_texts_are_valid_study_texts() -> None:
+    # A researcher who starts from the defaults can store them as the study's own.
+    for task in TASKS:
+        defaults = dataclasses.asdict(task_spec(task).texts)
+        assert StudyTexts.model_validate(defaults).model_dump() == defaults
