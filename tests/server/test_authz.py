@@ -199,6 +199,9 @@ MATRIX: dict[tuple[str, str], Expect] = {
     ("get", "/api/v1/sessions/{session_id}/queries/{query_id}/truth"): Expect(
         "/api/v1/sessions/{session_a}/queries/{query_a}/truth", _researcher_only()
     ),
+    ("get", "/api/v1/sessions/{session_id}/timeline"): Expect(
+        "/api/v1/sessions/{session_a}/timeline", _researcher_only()
+    ),
     ("get", "/api/v1/sessions/{session_id}/plots/{kind}.png"): Expect(
         "/api/v1/sessions/{session_a}/plots/si.png", _researcher_only()
     ),
