@@ -87,7 +87,7 @@ def join(db: Session, study: Study, body: JoinRequest) -> JoinPublic:
         session.join_key_hash = join_keys.key_hash(study.id, body.join_key)
         session.join_token_sealed = join_keys.seal(study.id, body.join_key, token)
     db.flush()
-    pool.top_up(db, study, cfg)
+    pool.top_up(db, study, cfg, delay_s=pool.REFILL_DELAY_S)
     return _join_public(study, cfg, session.id, token)
 
 

@@ -3,7 +3,8 @@
 A study with `speed.pool_size` N keeps N unclaimed sessions (`StudySession.pooled`):
 each is made exactly as a join makes one (its seed, its hidden true φ, the init jobs
 that plan and render its first queries), so a join that claims one hands out a session
-whose first query is usually ready, and the pool is topped up in the same transaction.
+whose first query is usually ready, and the pool is topped up in the same transaction
+(the refill is prepared `REFILL_DELAY_S` later, after the burst that emptied the pool).
 Sessions are claimed oldest first, so a seeded study's n-th session keeps the n-th seed.
 Work for pooled sessions ranks behind work for participants (`jobs.claim`,
 `jobs.claim_render`): preparing the pool never delays someone who waits.
@@ -12,12 +13,13 @@ Work for pooled sessions ranks behind work for participants (`jobs.claim`,
 from __future__ import annotations
 
 import secrets
+from datetime import timedelta
 
 import numpy as np
-from sqlalchemy import Integer, cast, func, select
+from sqlalchemy import Integer, cast, func, select, update
 from sqlalchemy.orm import Session
 
-from server.models import Clip, Participant, Query, Study, StudySession, utcnow
+from server.models import Clip, Job, Participant, Query, Study, StudySession, utcnow
 from server.payloads import InitJob, SessionState
 from server.schemas import PoolPublic, StudyConfig
 from server.security import hash_token, new_token
@@ -94,18 +96,33 @@ def claim(db: Session, study: Study) -> StudySession | None:
     participant = db.get(Participant, session.participant_id)
     assert participant is not None
     participant.created_at = now
+    # A refill not prepared yet is someone's now: its jobs wait no longer.
+    db.execute(
+        update(Job)
+        .where(Job.session_id == session.id, Job.error.is_(None), Job.retry_at.is_not(None))
+        .values(retry_at=None)
+    )
     return session
 
 
-def top_up(db: Session, study: Study, cfg: StudyConfig | None = None) -> int:
-    """Make pooled sessions until the study has `speed.pool_size`; how many were made."""
+REFILL_DELAY_S = 20.0
+"""How long after a join the session that refills the pool waits to be prepared: a burst
+of joins empties the pool, and its participants' first answers come before the refill."""
+
+
+def top_up(db: Session, study: Study, cfg: StudyConfig | None = None, delay_s: float = 0.0) -> int:
+    """Make pooled sessions until the study has `speed.pool_size`, their jobs not claimed
+    for `delay_s`; how many were made."""
     cfg = cfg or study_config(study)
     have = db.scalar(
         select(func.count()).where(StudySession.study_id == study.id, StudySession.pooled.is_(True))
     )
     missing = max(0, cfg.speed.pool_size - int(have or 0))
+    not_before = utcnow() + timedelta(seconds=delay_s)
     for _ in range(missing):
-        new_session(db, study, cfg, pooled=True)
+        session = new_session(db, study, cfg, pooled=True)
+        if delay_s > 0:
+            db.execute(update(Job).where(Job.session_id == session.id).values(retry_at=not_before))
     return missing
 
 

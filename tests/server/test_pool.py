@@ -54,10 +54,20 @@ def test_a_join_claims_a_prepared_session_and_the_pool_is_topped_up(
     nxt = client.get("/api/v1/session/next", headers=me)
     assert nxt.status_code == 200 and nxt.json()["status"] == "ready", nxt.text
     assert _pool(client, researcher, study["id"]) == {"size": 2, "pooled": 2, "ready": 1}
+    with factory() as db:  # the refill is prepared later, after the burst of joins
+        assert jobs.peek(db, JobKind.SYSID, 60.0) is None
+        db.rollback()
     listed = client.get(f"/api/v1/studies/{study['id']}/sessions", headers=researcher).json()
     assert [s["id"] for s in listed["data"]] == [joined["session_id"]]
     got = client.get(f"/api/v1/studies/{study['id']}", headers=researcher).json()
     assert got["n_sessions"] == 1
+    # The refill waits unless someone joins first: then it is theirs, and prepared at once.
+    r = client.post(f"/api/v1/studies/{study['id']}/join", json={})
+    client.post(f"/api/v1/studies/{study['id']}/join", json={})
+    with factory() as db:
+        job = jobs.peek(db, JobKind.SYSID, 60.0)
+        assert job is not None and job.session_id != r.json()["session_id"]  # ready already
+        db.rollback()
 
 
 def test_pool_work_ranks_behind_participants(
