@@ -16,7 +16,7 @@ import pytest
 from server.payloads import FeedbackTruth
 from server.services.known_answers import known_verdict
 from tests.browser.conftest import ServerProcess, open_page, screenshot
-from tests.browser.helpers import QUERY_TIMEOUT_MS, wait_for_query
+from tests.browser.helpers import QUERY_TIMEOUT_MS, log_in, wait_for_query
 
 pytestmark = pytest.mark.browser
 
@@ -213,4 +213,30 @@ def test_mturk_preview_and_declined_consent(server: ServerProcess, page: Any) ->
                    "join participants p on p.id = s.participant_id")  # fmt: skip
     assert rows == [("screened_out", 1)]
     assert db_rows(server, "select count(*) from jobs") == [(0,)]  # nothing rendered
+    assert page.js_errors == []
+
+
+def test_a_crowd_study_from_the_dashboard_form(server: ServerProcess, page: Any) -> None:
+    log_in(page, server)
+    page.fill("#f-name", "From the form")
+    page.select_option("#f-platform", "prolific")
+    page.fill("#f-completion_code", "FORM-DONE")
+    page.fill("#f-screen_out_code", "FORM-OUT")
+    page.fill("#f-max_concurrent", "12")
+    page.fill("#f-questionnaire", "not json")
+    page.click("#study-form button[type=submit]")
+    page.wait_for_function("() => document.getElementById('f-questionnaire-error').textContent")
+    assert page.get_attribute("#f-questionnaire", "aria-invalid") == "true"
+    items = [{"kind": "likert", "id": "workload", "text": "How demanding was it?"}]
+    page.fill("#f-questionnaire", json.dumps(items))
+    page.click("#study-form button[type=submit]")
+    page.wait_for_selector("#platform-link:not([hidden])")
+    url = page.inner_text("#platform-url")
+    assert url.startswith(f"{server.url}/join/") and "PROLIFIC_PID={{%PROLIFIC_PID%}}" in url
+    assert page.inner_text("#platform-name") == "Prolific"
+    with server.api() as api:
+        (study,) = [s for s in api.get("/studies").json()["data"] if s["name"] == "From the form"]
+    assert study["config"]["crowd"]["completion_code"] == "FORM-DONE"
+    assert study["config"]["limits"] == {"max_sessions": None, "max_concurrent": 12}
+    assert [i["id"] for i in study["config"]["questionnaire"]] == ["workload"]
     assert page.js_errors == []

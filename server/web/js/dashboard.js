@@ -1,6 +1,7 @@
 // Researcher dashboard: token login, studies, a create form, live sessions, plots, export.
 
 import { ApiError, API, fieldErrors, request } from "./api.js";
+import { crowdBody, showPlatformLink } from "./crowd_form.js";
 import { textsBody } from "./texts.js";
 import { showReplay } from "./replay.js";
 import { showQuality } from "./quality.js";
@@ -113,6 +114,7 @@ async function selectStudy(study) {
   selectedStudy = study;
   selectedSession = null;
   $("sessions-study").textContent = `· ${study.name}`;
+  showPlatformLink(study);
   await refreshStudies();
   await refreshSessions();
 }
@@ -206,6 +208,7 @@ function formBody(form) {
     budget: num("budget"),
     speed: { pool_size: num("pool_size") },
     ...textsBody(f),
+    ...crowdBody(f),
   };
 }
 
