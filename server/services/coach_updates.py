@@ -176,10 +176,12 @@ def likely_moves(
 
     Exactly the planned move when the answer to `prev` is applied or stored; else the
     move under each feedback the answer can carry (+1, 0, -1): at most three distinct
-    moves, often one or two, never the fourth. Moves that more feedback values lead to
-    come first, then the one of the feedback that `prev`'s visible outcome suggests
-    (a step into an unwiped cell is mostly encouraged, a bump or a revisit discouraged).
-    The render worker renders speculative branches in this order and no others."""
+    moves, often one or two, never the fourth. The move of the feedback that `prev`'s
+    visible outcome suggests comes first (a step into an unwiped cell is mostly
+    encouraged, a bump or a revisit discouraged), then those of the other values: a
+    participant who judges what they see needs the first branch rendered, even when
+    fast participants leave time for only one. The render worker renders speculative
+    branches in this order and no others."""
     mv = latest_version(db, session.id, ModelKind.COACH)
     if mv is None:
         return [0, 1, 2, 3]
@@ -193,12 +195,13 @@ def likely_moves(
     if answer is not None and answer.feedback is not None:
         known = _coach_step(session, mv, prev, answer.feedback)[0]
         return [int(planned_move(session, known, index, state))]
-    votes: dict[int, int] = {}
+    moves: list[int] = []
     for f in _feedback_guesses(prev):
         pol = policy if f == 0 else _coach_step(session, mv, prev, f)[0]
         m = int(planned_move(session, pol, index, state))
-        votes[m] = votes.get(m, 0) + 1
-    return sorted(votes, key=lambda m: -votes[m])  # stable: ties keep the guess order
+        if m not in moves:
+            moves.append(m)
+    return moves
 
 
 def _feeds(session: StudySession, q: Query) -> bool:

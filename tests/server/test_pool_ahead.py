@@ -1,19 +1,24 @@
-"""Preference queries planned one answer ahead: ready at the answer, replanned when not."""
+"""Queries prepared ahead of the answer: preferences planned one answer ahead (ready at
+the answer, replanned when not), and the feedback branch a judging participant needs
+rendered first."""
 
 from __future__ import annotations
 
 import uuid
 from typing import Any
 
+import numpy as np
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
+from core.humans.outcomes import StepOutcome
+from core.humans.registry import make_feedback_teacher
 from server.models import ModelVersion, Query
 from server.services.preference_ahead import AHEAD_BRANCH
 from server.settings import Settings
 from server.workers.runner import Worker
-from tests.support.server import Workers, preference_study
+from tests.support.server import Workers, feedback_study, preference_study
 
 
 def _ready(client: TestClient, me: dict[str, str]) -> dict[str, Any]:
@@ -97,3 +102,41 @@ def test_an_ahead_query_answered_before_the_last_update_stays_the_one_shown(
     assert [seq for seq, _, _ in live] == [0, 1, 2, 3]
     assert live[1] == (1, AHEAD_BRANCH, "answered")
     assert _ready(client, me)["seq"] == 2
+
+
+def test_the_feedback_branch_rendered_first_is_the_one_a_judging_participant_needs(
+    client: TestClient,
+    researcher: dict[str, str],
+    workers: Workers,
+    factory: sessionmaker[Session],
+) -> None:
+    body = feedback_study(budget=8, episode_steps=8, seed=11, coach_alpha=20.0)
+    study = client.post("/api/v1/studies", json=body, headers=researcher).json()
+    teacher = make_feedback_teacher("perfect")
+    rng = np.random.default_rng(0)
+    ahead = 0
+    for _ in range(2):
+        r = client.post(f"/api/v1/studies/{study['id']}/join", json={}).json()
+        me, sid = {"Authorization": f"Bearer {r['token']}"}, r["session_id"]
+        workers.drain()
+        q = _ready(client, me)
+        for seq in range(1, 8):
+            truth = client.get(
+                f"/api/v1/sessions/{sid}/queries/{q['id']}/truth", headers=researcher
+            )
+            f = teacher.feedback(StepOutcome(**truth.json()["step"]), rng)
+            with factory() as db:
+                rendered = db.scalars(
+                    select(Query.branch)
+                    .where(Query.session_id == sid, Query.seq == seq)
+                    .order_by(Query.created_at, Query.id)
+                ).all()
+            body = {"answer_id": uuid.uuid4().hex, "query_id": q["id"], "feedback": f}
+            assert client.post("/api/v1/session/answers", json=body, headers=me).status_code == 201
+            workers.drain()
+            q = _ready(client, me)
+            with factory() as db:
+                chosen = db.get(Query, q["id"])
+                assert chosen is not None and chosen.branch == rendered[0], (seq, rendered)
+            ahead += len(rendered) > 1
+    assert ahead >= 3  # steps where more than one branch was possible
