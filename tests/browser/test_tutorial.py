@@ -74,16 +74,29 @@ def current_query(server: ServerProcess, page: Any, study: str) -> dict[str, Any
 
 
 def key_for(query: dict[str, Any], right: bool) -> str:
-    """The key that gives the practice query's known answer (or, `right` False, not)."""
+    """The key that gives the practice query's known answer (or, `right` False, not); a
+    query without one (the server found no obvious answer) takes any."""
     practice = query["practice"]
     if query["kind"] == "feedback":
         verdict = practice["expected_feedback"]
+        if verdict is None:
+            return KEY_OF_VERDICT[1]
         if not right:
             verdict = -1 if verdict == 1 else 1
         return KEY_OF_VERDICT[verdict]
     ids = [c["id"] for c in query["clips"]]
+    if practice["expected_clip_id"] is None:
+        return "1"
     position = ids.index(practice["expected_clip_id"])
     return str((position if right else 1 - position) + 1)
+
+
+def expected_verdict(query: dict[str, Any], right: bool) -> str:
+    """What the page says after the answer `key_for` gave."""
+    practice = query["practice"]
+    if practice["expected_feedback"] is None and practice["expected_clip_id"] is None:
+        return "Noted:"
+    return "Right:" if right else "Not quite:"
 
 
 def roles_in_db(server: ServerProcess) -> list[tuple[str, str]]:
@@ -140,7 +153,7 @@ def test_tutorial_practice_and_questions_by_keyboard(server: ServerProcess, page
         page.keyboard.press(key_for(shown, right))
         page.wait_for_selector("#practice-result:not([hidden])")
         verdict = page.inner_text("#practice-verdict")
-        assert verdict == ("Right:" if right else "Not quite:"), verdict
+        assert verdict == expected_verdict(shown, right), verdict
         assert page.inner_text("#practice-explanation") == shown["practice"]["explanation"]
         assert page.evaluate("document.activeElement.id") == "practice-next"
         if i == 1:
