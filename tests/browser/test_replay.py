@@ -14,6 +14,7 @@ import pytest
 
 from tests.browser.conftest import ARTIFACTS, ServerProcess, screenshot
 from tests.browser.helpers import assert_video_plays, log_in
+from tests.browser.test_pages import axe_violations, describe
 
 pytestmark = pytest.mark.browser
 
@@ -107,6 +108,8 @@ def test_replay_lists_each_query_with_its_clips_and_answer(
         timeout=30_000,
     )
     assert page.js_errors == [] and page.console_errors == []
+    serious = axe_violations(page)
+    assert not serious, describe(serious)
     screenshot(page, "dashboard-replay")
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     page.locator("#replay-panel").screenshot(path=str(ARTIFACTS / "replay-1280x800.png"))

@@ -16,12 +16,14 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from coachlab.cli import main
 from core.clips import PreferenceSimulator
 from core.clips.simulators import worker_renderer
 from core.policy.learned import load_or_expert
+from server.models import StudySession
 from server.services.exports.tables import is_secret, without_secrets
 from server.settings import Settings
 from tests.support.server import Workers, post_answer, preference_study
@@ -195,3 +197,36 @@ def test_json_documents_lose_secret_keys_at_any_depth() -> None:
     doc = {"crowd": {"salt": "s", "platform": "prolific"}, "items": [{"token_hash": "h", "n": 1}]}
     assert without_secrets(doc) == {"crowd": {"platform": "prolific"}, "items": [{"n": 1}]}
     assert not is_secret("sha256") and is_secret("participant_id_hash") and is_secret("study_salt")
+
+
+def test_pooled_sessions_are_no_ones_data(
+    client: TestClient,
+    researcher: dict[str, str],
+    workers: Workers,
+    factory: sessionmaker[Session],
+    tmp_path: Path,
+) -> None:
+    """A study keeping a session ready ahead of joins: the export holds the joined session
+    and its participant, not the pooled one waiting for the next join."""
+    body = preference_study(speed={"pool_size": 1})
+    study: str = client.post("/api/v1/studies", json=body, headers=researcher).json()["id"]
+    workers.drain()
+    me = _join(client, study)
+    q = _next(client, me, workers)  # the join claimed the pooled session, and a new one is made
+    assert post_answer(client, me, q["id"], preference={"kind": "tie"}).status_code == 201
+    workers.drain()
+    joined = client.get("/api/v1/session", headers=me).json()["session_id"]
+    with factory() as db:
+        pooled = db.scalars(
+            select(StudySession.id).where(StudySession.study_id == study, StudySession.pooled)
+        ).all()
+    assert len(pooled) == 1 and joined not in pooled
+    r = client.get(f"/api/v1/studies/{study}/export?format=parquet", headers=researcher)
+    zipfile.ZipFile(io.BytesIO(r.content)).extractall(tmp_path / "tables")
+    sessions = pd.read_parquet(tmp_path / "tables" / "sessions.parquet")
+    assert list(sessions["id"]) == [joined] and not sessions["pooled"].any()
+    people = pd.read_parquet(tmp_path / "tables" / "participants.parquet")
+    assert list(people["id"]) == list(sessions["participant_id"])
+    queries = pd.read_parquet(tmp_path / "tables" / "queries.parquet")
+    assert set(queries["session_id"]) == {joined}
+    assert len(_jsonl(client, researcher, study)) == 1
