@@ -58,7 +58,11 @@ def create_app(
             allow_headers=["Authorization", "Content-Type"],
         )
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
-    app.add_middleware(SecurityHeaders, hsts_seconds=settings.hsts_seconds)  # outermost
+    app.add_middleware(  # outermost
+        SecurityHeaders,
+        hsts_seconds=settings.hsts_seconds,
+        frame_ancestors=tuple(settings.frame_ancestors),
+    )
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:

@@ -25,6 +25,9 @@ CSP = (
 """For the pages in server/web/: ES modules from /static only, no inline or eval'd script.
 (Inline *style* attributes are allowed; they cannot run code.)"""
 
+FRAMED_PATHS = ("/join/",)
+"""The participant page, which a crowd platform may show in a frame (MTurk's
+ExternalQuestion) where the operator allows it (`Settings.frame_ancestors`)."""
 DOCS_PATHS = ("/docs", "/redoc")
 """FastAPI's Swagger UI / ReDoc pages load their bundle from a CDN with an inline
 bootstrap script, so they get no CSP (they hold no data; every other header applies)."""
@@ -105,7 +108,9 @@ def _replay(first: list[Message], then: Message | None, receive: Receive) -> Rec
 class SecurityHeaders:
     """nosniff, Referrer-Policy, X-Frame-Options and a CSP (not on /docs) on every response."""
 
-    def __init__(self, app: ASGIApp, hsts_seconds: int = 0) -> None:
+    def __init__(
+        self, app: ASGIApp, hsts_seconds: int = 0, frame_ancestors: tuple[str, ...] = ()
+    ) -> None:
         self.app = app
         base = [
             (b"x-content-type-options", b"nosniff"),
@@ -118,6 +123,19 @@ class SecurityHeaders:
             base.append((b"strict-transport-security", f"max-age={hsts_seconds}".encode()))
         self.base = base
         self.with_csp = [*base, (b"content-security-policy", CSP.encode())]
+        # Framed pages: the CSP names the allowed ancestors and X-Frame-Options goes
+        # (it cannot list origins); everything else stays unframeable.
+        framed_csp = CSP.replace(
+            "frame-ancestors 'none'", "frame-ancestors " + " ".join(frame_ancestors)
+        )
+        self.framed = (
+            [
+                *(h for h in base if h[0] != b"x-frame-options"),
+                (b"content-security-policy", framed_csp.encode()),
+            ]
+            if frame_ancestors
+            else self.with_csp
+        )
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -125,6 +143,8 @@ class SecurityHeaders:
             return
         path: str = scope.get("path", "")
         extra = self.base if path.startswith(DOCS_PATHS) else self.with_csp
+        if path.startswith(FRAMED_PATHS):
+            extra = self.framed
 
         async def _send(message: Message) -> None:
             if message["type"] == "http.response.start":

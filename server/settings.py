@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal, Self
+from typing import Annotated, Literal, Self
 
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -100,6 +100,12 @@ class Settings(BaseSettings):
     """Joins all clients together may make at once."""
     join_per_minute_global: float = Field(default=600.0, gt=0)
     """Joins all clients together may make per minute once the burst is spent."""
+    frame_ancestors: list[
+        Annotated[str, Field(pattern=r"^https://[A-Za-z0-9.-]+(:[0-9]{1,5})?$")]
+    ] = Field(default_factory=list)
+    """Origins that may show the participant page (/join/...) in a frame, e.g.
+    ["https://worker.mturk.com", "https://workersandbox.mturk.com"] for MTurk's
+    ExternalQuestion HITs; empty (default): no page may be framed."""
 
     @model_validator(mode="after")
     def _derive_default_paths(self) -> Self:
