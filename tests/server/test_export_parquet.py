@@ -26,7 +26,7 @@ from core.policy.learned import load_or_expert
 from server.models import StudySession
 from server.services.exports.tables import is_secret, without_secrets
 from server.settings import Settings
-from tests.support.server import Workers, post_answer, preference_study
+from tests.support.server import Workers, feedback_study, post_answer, preference_study
 
 ENTITIES = (
     "studies",
@@ -230,3 +230,30 @@ def test_pooled_sessions_are_no_ones_data(
     queries = pd.read_parquet(tmp_path / "tables" / "queries.parquet")
     assert set(queries["session_id"]) == {joined}
     assert len(_jsonl(client, researcher, study)) == 1
+
+
+def test_feedback_steps_export_with_their_resume_state(
+    client: TestClient, researcher: dict[str, str], workers: Workers, tmp_path: Path
+) -> None:
+    """A feedback study: answers match the JSON Lines rows, each shown step's clip row
+    names its task and camera (no fragment: steps are not preference clips), and each
+    shown step keeps the snapshot the next step resumes from."""
+    study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()["id"]
+    me = _join(client, study)
+    for verdict in (1, -1):
+        q = _next(client, me, workers)
+        assert post_answer(client, me, q["id"], feedback=verdict).status_code == 201
+    workers.drain()
+    rows = _jsonl(client, researcher, study)
+    r = client.get(f"/api/v1/studies/{study}/export?format=parquet", headers=researcher)
+    zipfile.ZipFile(io.BytesIO(r.content)).extractall(tmp_path / "tables")
+    answers = pd.read_parquet(tmp_path / "tables" / "answers.parquet")
+    assert list(answers["client_id"]) == [row["answer_id"] for row in rows]
+    assert list(answers["feedback"]) == [1, -1]
+    queries = pd.read_parquet(tmp_path / "tables" / "queries.parquet")
+    shown = queries[queries["status"].isin(["ready", "answered"])]
+    assert len(shown) == 3 and shown["sim_state"].map(len).gt(0).all()
+    clips = pd.read_parquet(tmp_path / "tables" / "clips.parquet").set_index("query_id")
+    mine = clips.loc[list(shown["id"])]
+    assert (mine["query_kind"] == "feedback").all() and (mine["camera"] == "desk").all()
+    assert mine["observations"].isna().all() and (mine["task"] == "wipe").all()
