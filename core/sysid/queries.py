@@ -221,8 +221,8 @@ class AnswerModelFit:
     cant_a: float = 0.5
     cant_b: float = 9.5
     gap_floor: tuple[float, ...] = ()
-    """Mistake rates by candidate gap that the fitted ε is never taken below (e.g.
-    `PIXEL_GAP_EPS`, what the clips let a viewer tell apart); empty: one ε for all."""
+    """Mistake rates by candidate gap that the fitted ε is never taken below (what the
+    clips let a viewer tell apart: docs/legibility.md); empty: one ε for all."""
 
     def model(self) -> AnswerModel:
         tie = self.tie_a / (self.tie_a + self.tie_b)
