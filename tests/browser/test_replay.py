@@ -4,12 +4,15 @@ got (they play), the answer, its response time and the SI estimate after it."""
 
 from __future__ import annotations
 
+import io
 import time
 import uuid
+import zipfile
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import httpx
+import pyarrow.parquet as pq
 import pytest
 
 from tests.browser.conftest import ARTIFACTS, ServerProcess, screenshot
@@ -111,5 +114,13 @@ def test_replay_lists_each_query_with_its_clips_and_answer(
     serious = axe_violations(page)
     assert not serious, describe(serious)
     screenshot(page, "dashboard-replay")
+    # The study row's Parquet button downloads the tables as a ZIP.
+    row = page.locator("#studies tr", has_text="Replay study")
+    with page.expect_download() as download:
+        row.locator("button[data-export=parquet]").click()
+    with zipfile.ZipFile(download.value.path()) as z:
+        assert "schema.json" in z.namelist()
+        answers = pq.read_table(io.BytesIO(z.read("answers.parquet")))
+    assert answers.num_rows == len(ANSWERS) and download.value.suggested_filename.endswith(".zip")
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     page.locator("#replay-panel").screenshot(path=str(ARTIFACTS / "replay-1280x800.png"))
