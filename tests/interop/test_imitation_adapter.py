@@ -66,6 +66,7 @@ def test_imitation_trains_its_reward_model_on_an_export(tmp_path: Path) -> None:
     )
     assert run.returncode == 0, run.stderr
     report = json.loads(run.stdout.strip().splitlines()[-1])
+    print("adapter:", json.dumps(report))  # shown with -s: the sizes and the losses
     assert report["pairs"] == report["dataset_len"] == pairs and report["skipped"] == 0
     # 10 ticks of the wipe slice state (tool position, force, x0: 9 values) and 9 actions.
     assert report["obs_shape"] == [10, 9] and report["acts_shape"] == [9, 3]
