@@ -385,6 +385,13 @@ class StudyLimits(Strict):
     max_concurrent: int | None = Field(
         default=None, ge=1, le=100_000, description="Active sessions at one time"
     )
+    idle_minutes: int = Field(
+        default=60,
+        ge=1,
+        le=10_080,
+        description="An active session with no answer (nor join) for this long no longer "
+        "takes one of the max_concurrent places (a participant who walked away)",
+    )
 
 
 class StudyConfig(Strict):

@@ -17,11 +17,12 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import timedelta
 
-from sqlalchemy import func, select
+from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
 
-from server.models import Participant, Study, StudySession
+from server.models import Answer, Participant, Study, StudySession, utcnow
 from server.schemas import StudyConfig
 from server.settings import Settings
 from server.statuses import SessionStatus
@@ -118,8 +119,9 @@ class JoinLimiter:
 
 def check_capacity(db: Session, study: Study, cfg: StudyConfig) -> None:
     """Raise JoinRefused when `study` takes no more sessions: 403 when its max_sessions are
-    spent (for good), 409 when max_concurrent sessions are active (for now). Sessions of
-    participants who declined consent count for neither."""
+    spent (for good), 409 when max_concurrent sessions are active (for now): joined or
+    answered within the last `idle_minutes`. Sessions of participants who declined
+    consent, and pooled ones, count for neither."""
     limits = cfg.limits
     if limits.max_sessions is None and limits.max_concurrent is None:
         return
@@ -139,7 +141,14 @@ def check_capacity(db: Session, study: Study, cfg: StudyConfig) -> None:
         if n >= limits.max_sessions:
             raise JoinRefused(403, f"study is full: it took all its {limits.max_sessions} sessions")
     if limits.max_concurrent is not None:
-        active = db.scalar(counted.where(StudySession.status == SessionStatus.ACTIVE)) or 0
+        since = utcnow() - timedelta(minutes=limits.idle_minutes)
+        last_answer = (
+            select(func.max(Answer.received_at))
+            .where(Answer.session_id == StudySession.id)
+            .scalar_subquery()
+        )
+        recent = or_(StudySession.created_at >= since, last_answer >= since)
+        active = db.scalar(counted.where(StudySession.status == SessionStatus.ACTIVE, recent)) or 0
         if active >= limits.max_concurrent:
             raise JoinRefused(
                 409,

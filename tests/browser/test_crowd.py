@@ -237,6 +237,10 @@ def test_a_crowd_study_from_the_dashboard_form(server: ServerProcess, page: Any)
     with server.api() as api:
         (study,) = [s for s in api.get("/studies").json()["data"] if s["name"] == "From the form"]
     assert study["config"]["crowd"]["completion_code"] == "FORM-DONE"
-    assert study["config"]["limits"] == {"max_sessions": None, "max_concurrent": 12}
+    assert study["config"]["limits"] == {
+        "max_sessions": None,
+        "max_concurrent": 12,
+        "idle_minutes": 60,
+    }
     assert [i["id"] for i in study["config"]["questionnaire"]] == ["workload"]
     assert page.js_errors == []

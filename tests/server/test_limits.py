@@ -5,6 +5,7 @@ study's capacity ('study is full')."""
 from __future__ import annotations
 
 from collections.abc import Iterator
+from datetime import timedelta
 
 import pytest
 from fastapi.testclient import TestClient
@@ -119,7 +120,20 @@ def test_a_full_study_says_so(
         assert s is not None
         s.status = "complete"
         db.commit()
+    second = client.post(url, json={})
+    assert second.status_code == 201
+    assert client.post(url, json={}).status_code == 409
+    with factory() as db:  # the session holding the place goes quiet for over an hour
+        s = db.get(StudySession, second.json()["session_id"])
+        assert s is not None
+        s.created_at = s.created_at - timedelta(minutes=61)
+        db.commit()
     assert client.post(url, json={}).status_code == 201
-    for bad in ({"max_sessions": 0}, {"max_concurrent": -1}, {"max_sessions": "many"}):
+    for bad in (
+        {"max_sessions": 0},
+        {"max_concurrent": -1},
+        {"max_sessions": "x"},
+        {"idle_minutes": 0},
+    ):
         r = client.post("/api/v1/studies", json=feedback_study(limits=bad), headers=researcher)
         assert r.status_code == 422, bad
