@@ -153,6 +153,13 @@ def test_coachlab_export_writes_every_format(
         counts[fmt] = json.loads(capsys.readouterr().out)["rows"]
     assert counts["jsonl"] == {"answers.jsonl": 4} and counts["csv"] == {"answers.csv": 5}
     assert counts["parquet"]["answers"] == 4 and "preference_pairs" not in counts["parquet"]
+    # What the command wrote loads as it is, row for row with its JSON Lines file.
+    lines = (tmp_path / "jsonl" / "answers.jsonl").read_text().splitlines()
+    answers = tmp_path / "parquet" / "answers.parquet"
+    assert len(pd.read_parquet(answers)) == len(lines) == 4
+    hf = datasets.Dataset.from_parquet(str(answers), cache_dir=str(tmp_path / "hf"))
+    assert isinstance(hf, datasets.Dataset)
+    assert sorted(hf["client_id"]) == sorted(json.loads(line)["answer_id"] for line in lines)
     pairs = pq.read_table(tmp_path / "imitation" / "preference_pairs.parquet").to_pylist()
     # Two choices among 3 clips (2 pairs each, chosen first, 1.0), one tie (3 pairs at
     # 0.5), one can't-tell (none).
