@@ -60,5 +60,5 @@ def test_the_force_band_is_labelled() -> None:
     cyan = (labels[:, :, 2] > 180) & (labels[:, :, 0] < 120)
     assert white.sum() > 5 and red.sum() > 5 and cyan.sum() > 5
     # Each label sits beside its mark: the 60 N one highest, then "aim", then 1 N.
-    rows = [int(np.flatnonzero(m.any(axis=1)).mean()) for m in (red, cyan, white)]
+    rows = [int(np.nonzero(m)[0].mean()) for m in (red, cyan, white)]
     assert rows == sorted(rows)
