@@ -28,7 +28,11 @@ pytestmark = pytest.mark.interop
 
 def test_imitation_trains_its_reward_model_on_an_export(tmp_path: Path) -> None:
     if not INTEROP_PYTHON.is_file():
-        pytest.fail(f"no interop virtualenv at {INTEROP_PYTHON}: `make test-interop` builds it")
+        why = f"no interop virtualenv at {INTEROP_PYTHON}: `make test-interop` builds it"
+        # As with Chromium and PostgreSQL: a skip only outside CI and when not asked for.
+        if os.environ.get("CI") or "COACHLAB_INTEROP_PYTHON" in os.environ:
+            pytest.fail(why)
+        pytest.skip(why)
     study_body = {
         "name": "interop",
         "task": "wipe",
