@@ -35,7 +35,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser.add_argument(
         "--teacher",
         default=None,
-        help="fig4b: a preference teacher spec (default 'perfect'); fig5: the teacher "
+        help="fig4b: a preference teacher spec (default 'perfect'; 'pixel[:EPS]' films each "
+        "query and judges the clips' bytes); fig5: the teacher "
         "family, 'perfect' (the closest candidate, wrong level w), 'visible' (judges "
         "the clips, mistake rate w) or 'pixel' (judges the filmed clips' MP4 bytes alone, "
         "mistake rate w)",

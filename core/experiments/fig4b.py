@@ -16,11 +16,13 @@ candidate closest to the truth).
 from __future__ import annotations
 
 import copy
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from core.experiments.pixel_films import preference_teacher_for
 from core.experiments.sysid_common import (
     draw_truths,
     experiment_models,
@@ -30,7 +32,6 @@ from core.experiments.sysid_common import (
     write_csv,
     write_summary,
 )
-from core.humans.registry import make_preference_teacher
 from core.pretrain_cli import nearest_candidate_error
 from core.sysid.finetune import FinetuneConfig, PreferenceSession
 from core.tasks import make_env
@@ -47,7 +48,8 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
     n_truths, sessions, steps = (4, 2, 12) if quick else (6, 6, 30)
     truth_rng = np.random.default_rng(seed + 11)
     truths = sorted(draw_truths(c, n_truths, truth_rng))
-    judge = make_preference_teacher(spec)
+    films = ExitStack()  # a pixel teacher's renderer, closed with the env
+    judge = preference_teacher_for(spec, "wipe", models.controller, films)
     env = make_env("wipe")
     rng = np.random.default_rng(seed + 12)
     fields = ("heldout", "own", "heldout_mode")
@@ -82,6 +84,7 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
             for f in fields:
                 errors[k][f].append(per[k][f])
     env.close()
+    films.close()
     floor = [nearest_candidate_error(c, phi) for phi in truths]
     summary: dict[str, Any] = {"ground_truths": [round(t, 6) for t in truths]}
     for k in METHODS:

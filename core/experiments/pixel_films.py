@@ -6,17 +6,19 @@ from __future__ import annotations
 
 import tempfile
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
 from core.clips import PreferenceSimulator, worker_renderer
-from core.humans.base import PreferenceAnswer, QueryTruth
+from core.humans.base import PreferenceAnswer, PreferenceTeacher, QueryTruth
 from core.humans.outcomes import ClipOutcome
-from core.humans.pixel import PixelTeacher
+from core.humans.pixel import PixelTeacher, is_pixel
+from core.humans.registry import make_preference_teacher
 from core.policy.controller import LowLevelController
+from core.types import Task
 
 SERVER_SIZE = (320, 240)
 """The render workers' clip size (the server's default)."""
@@ -57,3 +59,13 @@ class FilmingPixelTeacher:
         ]
         query = {"kind": "preference", "clips": [{"position": i} for i in range(len(clips))]}
         return self.judge.prefer(query, clips, rng)
+
+
+def preference_teacher_for(
+    spec: str, task: Task, controller: LowLevelController, stack: ExitStack
+) -> PreferenceTeacher:
+    """The teacher a spec names; a pixel one films with `controller` until `stack` closes."""
+    if not is_pixel(spec):
+        return make_preference_teacher(spec)
+    films = stack.enter_context(server_films(controller))
+    return FilmingPixelTeacher(films, PixelTeacher(task, spec))

@@ -63,3 +63,21 @@ def test_fig5_takes_the_pixel_teacher_family() -> None:
     # Every level starts from the same SI in the same world and takes one filmed answer.
     assert len({float(e["heldout"][0, 0]) for e in errs.values()}) == 1
     assert all(e["heldout"].shape == (1, 2) for e in errs.values())
+
+
+def test_experiment_teachers_from_specs() -> None:
+    from contextlib import ExitStack
+
+    from core.experiments.pixel_films import FilmingPixelTeacher, preference_teacher_for
+    from core.humans.base import QueryTruth
+    from core.humans.preference import ClosestCandidateTeacher
+    from core.policy.controller import ExpertController
+
+    with ExitStack() as stack:
+        perfect = preference_teacher_for("perfect", "wipe", ExpertController(), stack)
+        pixel = preference_teacher_for("pixel", "wipe", ExpertController(), stack)
+        assert perfect == ClosestCandidateTeacher()
+        assert isinstance(pixel, FilmingPixelTeacher) and not pixel.needs_clips
+        # It films the two candidates in the true world and prefers the one at the truth.
+        truth = QueryTruth((0.76, 0.80), 0.80)
+        assert pixel.prefer([], np.random.default_rng(0), truth).choice == 1
