@@ -41,6 +41,9 @@ Frames = NDArray[np.uint8]
 
 CUBE_SIZE_M = 0.05
 """The push cube's side, what a viewer knows the scale by."""
+NOT_IN_VIEW_M = 0.2
+"""How far from the target a cube counts while it is outside the push inset (which
+shows about 0.16 m either side of the target)."""
 GOOD_PUSH_OVERSHOOT_M = 0.0024
 """Where a good push stops: just past the target's centre (m), as the task's own rule."""
 HOVER_FIRST_N = 6.0
@@ -294,8 +297,7 @@ def read_push(frames: Frames) -> ClipOutcome:
         raise ValueError("a push clip shows the target in a top-down inset")
     inset = box.crop(frames)
     tx, ty, t_area = _blob(inset[0], _target_mask(inset[0]), min_px=3)
-    h, w = inset.shape[1:3]
-    far = CUBE_SIZE_M * math.hypot(w, h) / 16  # about the inset's half-diagonal
+    far = NOT_IN_VIEW_M
     if t_area == 0:
         raise ValueError("the push target is not visible in the inset")
     track = [_blob(f, _cube_mask(f)) for f in inset]
