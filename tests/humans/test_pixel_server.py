@@ -7,15 +7,17 @@ sessions run through `coachlab simulate`'s code with `--teacher pixel`.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 import httpx
 import numpy as np
+import pytest
 
 from core.humans.outcomes import StepOutcome
 from core.humans.pixel import PixelTeacher
 from server.simulate import pixel_answer, simulate
-from tests.support.harness import serve_subprocess
+from tests.support.harness import Served, serve_subprocess
 
 FEEDBACK = {
     "name": "pixel feedback",
@@ -37,6 +39,12 @@ PREFERENCE = {
 }
 
 
+@pytest.fixture(scope="module")
+def srv() -> Iterator[Served]:
+    with serve_subprocess() as served:
+        yield served
+
+
 def next_query(c: httpx.Client, me: dict[str, str]) -> dict[str, Any]:
     for _ in range(20):
         nxt = c.get("/api/v1/session/next", headers=me, params={"wait_s": 5}).json()
@@ -46,41 +54,39 @@ def next_query(c: httpx.Client, me: dict[str, str]) -> dict[str, Any]:
     raise AssertionError("no query became ready")
 
 
-def test_pixel_answers_use_clip_urls_only_and_match_the_truth() -> None:
-    with serve_subprocess() as srv:
-        study = srv.create_study(FEEDBACK)
-        asked: list[str] = []
-        with httpx.Client(
-            base_url=srv.url,
-            timeout=30.0,
-            event_hooks={"request": [lambda r: asked.append(r.url.path)]},
-        ) as browser:
-            joined = browser.post(f"/api/v1/studies/{study}/join", json={}).json()
-            me = {"Authorization": f"Bearer {joined['token']}"}
-            judge = PixelTeacher(joined["task"], "pixel")
-            rng = np.random.default_rng(0)
-            with srv.client() as research:
-                for _ in range(3):
-                    q = next_query(browser, me)
-                    asked.clear()
-                    body: dict[str, Any] = {"answer_id": f"pixel-{q['id']}", "query_id": q["id"]}
-                    step = pixel_answer(browser, q, judge, rng, body)
-                    # What it fetched: the clips, by the URLs the query named, and nothing else.
-                    assert asked == [c["url"] for c in q["clips"]]
-                    assert all(p.startswith("/api/v1/clips/") for p in asked)
-                    truth = research.get(
-                        f"/api/v1/sessions/{joined['session_id']}/queries/{q['id']}/truth"
-                    ).json()
-                    assert step == StepOutcome(**truth["step"])
-                    r = browser.post("/api/v1/session/answers", headers=me, json=body)
-                    assert r.status_code == 201, r.text
+def test_pixel_answers_use_clip_urls_only_and_match_the_truth(srv: Served) -> None:
+    study = srv.create_study(FEEDBACK)
+    asked: list[str] = []
+    with httpx.Client(
+        base_url=srv.url,
+        timeout=30.0,
+        event_hooks={"request": [lambda r: asked.append(r.url.path)]},
+    ) as browser:
+        joined = browser.post(f"/api/v1/studies/{study}/join", json={}).json()
+        me = {"Authorization": f"Bearer {joined['token']}"}
+        judge = PixelTeacher(joined["task"], "pixel")
+        rng = np.random.default_rng(0)
+        with srv.client() as research:
+            for _ in range(3):
+                q = next_query(browser, me)
+                asked.clear()
+                body: dict[str, Any] = {"answer_id": f"pixel-{q['id']}", "query_id": q["id"]}
+                step = pixel_answer(browser, q, judge, rng, body)
+                # What it fetched: the clips, by the URLs the query named, and nothing else.
+                assert asked == [c["url"] for c in q["clips"]]
+                assert all(p.startswith("/api/v1/clips/") for p in asked)
+                truth = research.get(
+                    f"/api/v1/sessions/{joined['session_id']}/queries/{q['id']}/truth"
+                ).json()
+                assert step == StepOutcome(**truth["step"])
+                r = browser.post("/api/v1/session/answers", headers=me, json=body)
+                assert r.status_code == 201, r.text
 
 
-def test_pixel_sessions_run_through_simulate() -> None:
-    with serve_subprocess() as srv:
-        fb, pref = srv.create_study(FEEDBACK), srv.create_study(PREFERENCE)
-        (fb_run,) = simulate(srv.url, fb, "pixel", srv.token)
-        (pref_run,) = simulate(srv.url, pref, "pixel:0.0", srv.token)
+def test_pixel_sessions_run_through_simulate(srv: Served) -> None:
+    fb, pref = srv.create_study(FEEDBACK), srv.create_study(PREFERENCE)
+    (fb_run,) = simulate(srv.url, fb, "pixel", srv.token)
+    (pref_run,) = simulate(srv.url, pref, "pixel:0.0", srv.token)
     assert fb_run.error is None and fb_run.answers == FEEDBACK["budget"]
     assert fb_run.completion_code and len(fb_run.coverage_by_episode) == 2
     assert sum(fb_run.verdicts_by_episode) >= 3  # slides (+1) and bumps (-1) were judged
