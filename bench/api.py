@@ -200,6 +200,7 @@ def _mix(
         "join_spread_s": join_spread_s(srv, [fb, pref]),
         "clip_cache_hit_rate": cache["clip_cache_hit_rate"],
         "clip_cache": {k: cache[k] for k in ("clips", "cached_clips")},
+        "answers": sum(r.answers for r in runs),
         "errors": [r.error for r in runs if r.error],
         "pool_prepared_s": prepared_s,
         "seconds": round(time.perf_counter() - t0, 1),
@@ -264,17 +265,26 @@ def run_bench(
     models = _models_dir()
     t0 = time.perf_counter()
     load_before = _load()
+    cpu0 = os.times()
     with serve_subprocess(
         models_dir=models, serve_args=("--no-pretrain", "--render-workers", str(render_workers))
     ) as srv:
         mix = _mix(srv, participants, steps, behaviour, speed)
         print(f"bench api mix: { {k: v for k, v in mix.items() if not k.startswith('all_')} }")
         served, levels = _levels(srv, max_participants, level_budget, behaviour, speed)
+    # The server and its render workers have exited and been waited for: their CPU time.
+    cpu1 = os.times()
+    server_cpu_s = (cpu1.children_user + cpu1.children_system) - (
+        cpu0.children_user + cpu0.children_system
+    )
+    answers = mix["answers"] + sum(lv["answers"] for lv in levels)
     return {
         **{k: mix[k] for k in mix if k.endswith("_s") or k.startswith("clip_cache")},
         "participants_served": served,
         "participants_goal_p95_s": P95_GOAL_S,
-        "mix": {k: mix[k] for k in ("errors", "seconds", "controller", "clip_cache")},
+        "mix": {k: mix[k] for k in ("answers", "errors", "seconds", "controller", "clip_cache")},
+        "server_cpu_s": round(server_cpu_s, 1),
+        "server_cpu_s_per_answer": round(server_cpu_s / answers, 3) if answers else None,
         "levels": levels,
         "participant_behaviour": {
             "watch": "full" if behaviour.watch else "none",

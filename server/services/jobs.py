@@ -439,20 +439,50 @@ class QueuePeek:
     def usable(self) -> bool:
         return bool(self._path)
 
+    def _connection(self) -> sqlite3.Connection:
+        if self._conn is None:
+            self._conn = sqlite3.connect(
+                self._path, timeout=1.0, isolation_level=None, check_same_thread=False
+            )
+        return self._conn
+
+    def next_init(self) -> tuple[float | None, int, str] | None:
+        """(true φ, seed, study config JSON) of the session whose first-version job a
+        claim would take next, if the next queued job is one; else (or on any error)
+        None. A hint for preparing the job (`SysidRole._prepare_probe`), not a claim."""
+        try:
+            now = utcnow().replace(tzinfo=None).isoformat(sep=" ", timespec="microseconds")
+            row = (
+                self._connection()
+                .execute(
+                    "SELECT j.dedupe_key, s.true_phi, s.seed, st.config FROM jobs j "
+                    "JOIN sessions s ON s.id = j.session_id JOIN studies st ON st.id = s.study_id "
+                    "WHERE j.kind = ? AND j.status = ? AND (j.retry_at IS NULL OR j.retry_at <= ?) "
+                    "ORDER BY s.pooled, j.id LIMIT 1",
+                    (self.kind, JobStatus.QUEUED, now),
+                )
+                .fetchone()
+            )
+        except sqlite3.Error:
+            return None
+        if row is None or JobKey.parse(str(row[0])).kind is not KeyKind.STREAM_INIT:
+            return None
+        return row[1], int(row[2]), str(row[3])
+
     def queued(self) -> bool:
         try:
-            if self._conn is None:
-                self._conn = sqlite3.connect(
-                    self._path, timeout=1.0, isolation_level=None, check_same_thread=False
-                )
             # SQLite keeps datetimes as ISO text (UTC), which compares in time order.
             now = utcnow().replace(tzinfo=None).isoformat(sep=" ", timespec="microseconds")
-            row = self._conn.execute(
-                "SELECT 1 FROM jobs WHERE kind = ? AND ((status = ? AND "
-                "(retry_at IS NULL OR retry_at <= ?)) OR (status = ? AND retry_at <= ?)) "
-                "LIMIT 1",
-                (self.kind, JobStatus.QUEUED, now, JobStatus.FAILED, now),
-            ).fetchone()
+            row = (
+                self._connection()
+                .execute(
+                    "SELECT 1 FROM jobs WHERE kind = ? AND ((status = ? AND "
+                    "(retry_at IS NULL OR retry_at <= ?)) OR (status = ? AND retry_at <= ?)) "
+                    "LIMIT 1",
+                    (self.kind, JobStatus.QUEUED, now, JobStatus.FAILED, now),
+                )
+                .fetchone()
+            )
         except sqlite3.Error:
             return True  # let the real claim find out
         return row is not None

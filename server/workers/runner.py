@@ -48,6 +48,8 @@ class Worker:
         self.ready = threading.Event()
         """Set once setup and warm-up are done, before the first claim."""
         self.processed = 0
+        self.peek = jobs.QueuePeek(settings.database_url, kind)
+        """Plain reads of the queue on SQLite (no write lock): is there work, what is next."""
         self.role = ROLES[self.kind](self)
 
     def _setup(self) -> None:
@@ -71,7 +73,7 @@ class Worker:
     def run(self) -> None:
         self._setup()
         self.role.warm_up()
-        peek = jobs.QueuePeek(self.settings.database_url, self.kind)
+        peek = self.peek
         last_claim = 0.0
         self.ready.set()
         while not self.stop.is_set():
@@ -194,11 +196,14 @@ class SysidRole(UpdateRole):
         update path (its first preference), so neither waits on a cold start."""
         from core.tasks import TASKS, make_env
         from server.services import sysid_updates
+        from server.services.rendering import pipeline_version, policy_version
 
         for task in TASKS:
             self._controllers.controller(task)
             if task not in self._probe_envs:
                 self._probe_envs[task] = make_env(task)
+            policy_version(task, self.settings.models_dir)  # the clip cache's keys, hashed once
+        pipeline_version()
         sysid_updates.warm_up(self.settings)
 
     def apply(self, db: Session, job: Job) -> None:
@@ -215,20 +220,29 @@ class SysidRole(UpdateRole):
         part of any sysid job). When that job is next, run the rollout here, before the
         claim, so the update's transaction (on SQLite, the write lock every other
         writer waits for) does not hold it meanwhile; the update then finds it made."""
+        from server.schemas import StudyConfig
         from server.services.studies import candidate_values, study_config
 
         w = self.worker
-        with transaction(w.factory) as db:
-            job = jobs.peek(db, self.kind, self.settings.job_lease_s)
-            if job is None or not isinstance(update_job(job.payload), InitJob):
+        if w.peek.usable:  # SQLite: a plain read, no write lock taken to look
+            hint = w.peek.next_init()
+            if hint is None:
                 return
-            s = db.get(StudySession, job.session_id)
-            if s is None or s.true_phi is None:
-                return
-            cfg = study_config(s.study)
-            values = candidate_values(cfg)
-            # The arguments `sysid_updates._first_version` asks with (the middle of Φ).
-            args = (cfg.task, s.true_phi, float(values[len(values) // 2]), s.seed, None)
+            true_phi, seed, config = hint
+            cfg = StudyConfig.model_validate_json(config)
+        else:
+            with transaction(w.factory) as db:
+                job = jobs.peek(db, self.kind, self.settings.job_lease_s)
+                if job is None or not isinstance(update_job(job.payload), InitJob):
+                    return
+                s = db.get(StudySession, job.session_id)
+                assert s is not None
+                true_phi, seed, cfg = s.true_phi, s.seed, study_config(s.study)
+        if true_phi is None:
+            return
+        values = candidate_values(cfg)
+        # The arguments `sysid_updates._first_version` asks with (the middle of Φ).
+        args = (cfg.task, true_phi, float(values[len(values) // 2]), seed, None)
         if args not in self._probes:
             if len(self._probes) >= 8:
                 self._probes.clear()
