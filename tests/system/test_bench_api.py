@@ -62,3 +62,4 @@ def test_a_tiny_fast_run_writes_every_key() -> None:
     assert 0.0 <= out["clip_cache_hit_rate"] <= 1.0
     assert [lv["participants"] for lv in out["levels"]] == [1]
     assert out["participant_behaviour"]["watch"] == "none"
+    assert out["mix"]["answers"] == 4 and out["server_cpu_s"] > 0
