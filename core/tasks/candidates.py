@@ -63,7 +63,8 @@ class CandidateSet:
 
 def _grid(start: float, step: float, count: int) -> NDArray[np.float64]:
     # Rounded so that 0.76 + 3 * 0.01 is exactly the literal 0.79 a caller types.
-    return np.round(start + step * np.arange(count), 10)
+    grid: NDArray[np.float64] = np.round(start + step * np.arange(count, dtype=np.float64), 10)
+    return grid
 
 
 def desk_heights() -> CandidateSet:

@@ -38,12 +38,8 @@ def upgrade() -> None:
         sa.Column("created_at", sa.DateTime(timezone=True), nullable=False),
         sa.PrimaryKeyConstraint("key"),
     )
-    op.add_column(
-        "clips", sa.Column("cached", sa.Boolean(), nullable=False, server_default="0")
-    )
-    op.add_column(
-        "sessions", sa.Column("pooled", sa.Boolean(), nullable=False, server_default="0")
-    )
+    op.add_column("clips", sa.Column("cached", sa.Boolean(), nullable=False, server_default="0"))
+    op.add_column("sessions", sa.Column("pooled", sa.Boolean(), nullable=False, server_default="0"))
 
 
 def downgrade() -> None:
