@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.db import make_engine, make_session_factory
 from server.deps import reject_undeclared_query
+from server.join_limit import JoinRateLimit
 from server.middleware import BodyLimit, SecurityHeaders
 from server.routes import (
     clips,
@@ -26,6 +27,7 @@ from server.routes import (
     studies,
 )
 from server.schemas import ErrorPublic, error_reason
+from server.services.limits import JoinLimiter
 from server.settings import Settings, get_settings
 
 VERSION = "0.1.0"
@@ -58,6 +60,8 @@ def create_app(
             allow_headers=["Authorization", "Content-Type"],
         )
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    # Refused joins are answered before the body is read or anything is routed.
+    app.add_middleware(JoinRateLimit, limiter=JoinLimiter(settings))
     app.add_middleware(  # outermost
         SecurityHeaders,
         hsts_seconds=settings.hsts_seconds,

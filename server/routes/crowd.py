@@ -1,15 +1,13 @@
-"""Participant routes of crowd studies: decline consent, the post-session questionnaire;
-the join rate limit that the join route applies (`limit_join`)."""
+"""Participant routes of crowd studies: decline consent, the post-session questionnaire."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
+from fastapi import APIRouter, HTTPException, Response, status
 
 from server.deps import (
     ParticipantDep,
     ParticipantTokenDep,
     SessionDep,
-    SettingsDep,
     participant_session,
 )
 from server.models import Study
@@ -23,7 +21,7 @@ from server.schemas import (
     QuestionnaireStored,
 )
 from server.services import crowd, participation, questionnaire
-from server.services.limits import JoinRefused, app_limiter
+from server.services.limits import JoinRefused
 from server.services.studies import session_config, study_config
 
 router = APIRouter(tags=["participant"])
@@ -37,21 +35,10 @@ def refused(err: JoinRefused) -> HTTPException:
     return HTTPException(err.status, err.reason, headers=headers)
 
 
-async def limit_join(request: Request, settings: SettingsDep) -> None:
-    """429 with Retry-After when the client's address (or everyone) joins too fast: a
-    route dependency, run on the event loop before the route (no I/O, a lock held for
-    microseconds), so a refused join writes nothing and renders nothing."""
-    address = request.client.host if request.client is not None else "unknown"
-    try:
-        app_limiter(request.app.state, settings).admit(address)
-    except JoinRefused as err:
-        raise refused(err) from None
-
-
 @router.post(
     "/studies/{study_id}/decline",
     response_model=CompletionPublic,
-    dependencies=[Depends(limit_join)],
+    # 429: the join rate limit (server.join_limit), which declining counts against too.
     responses=ERRORS,
 )
 def decline(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
+from fastapi import APIRouter, HTTPException, Request, Response, status
 from fastapi import Query as QueryParam
 from sqlalchemy.orm import Session
 
@@ -46,9 +46,7 @@ JOIN_ERRORS = {**ERRORS, 429: {"model": ErrorPublic, "description": "joining too
     "/studies/{study_id}/join",
     status_code=status.HTTP_201_CREATED,
     response_model=JoinPublic,
-    # The rate limit runs first, on the event loop: a refused join costs no thread, no
-    # store round trip, and writes nothing.
-    dependencies=[Depends(crowd.limit_join)],
+    # 429: the join rate limit, answered by server.join_limit before this route.
     responses={
         **JOIN_ERRORS,
         200: {"model": JoinPublic, "description": "replayed join (join_key) or resumed session"},

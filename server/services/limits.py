@@ -156,16 +156,3 @@ def check_capacity(db: Session, study: Study, cfg: StudyConfig) -> None:
                 f"{limits.max_concurrent} at once); try again in a few minutes",
                 60,
             )
-
-
-_MAKING = threading.Lock()
-
-
-def app_limiter(state: object, settings: Settings) -> JoinLimiter:
-    """The app's one JoinLimiter (in `app.state`), made on first use."""
-    with _MAKING:
-        limiter: JoinLimiter | None = getattr(state, "join_limiter", None)
-        if limiter is None:
-            limiter = JoinLimiter(settings)
-            setattr(state, "join_limiter", limiter)  # noqa: B010  (a Starlette State)
-    return limiter
