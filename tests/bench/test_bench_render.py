@@ -42,9 +42,17 @@ def test_bench_render_writes_json(tmp_path: Path) -> None:
     assert 5 <= small["feedback_step_ticks"] < 60
     assert small["preference_2_frames"] == [WIPE_CLIP_TICKS + 1] * 2
     cpu = result["clip_cpu_ms"]
-    assert set(cpu) == {"size", "controller", "preference_clip_ms", "feedback_branch_ms"}
+    assert set(cpu) == {
+        "size",
+        "controller",
+        "push_controller",
+        "preference_clip_ms",
+        "push_clip_ms",
+        "feedback_branch_ms",
+    }
     assert cpu["size"] == [320, 240] and isinstance(cpu["controller"], str)
-    for k in ("preference_clip_ms", "feedback_branch_ms"):
+    assert isinstance(cpu["push_controller"], str)
+    for k in ("preference_clip_ms", "push_clip_ms", "feedback_branch_ms"):
         assert set(cpu[k]) == {"median", "min"} and cpu[k]["median"] >= cpu[k]["min"] > 0
 
 

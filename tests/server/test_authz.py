@@ -162,6 +162,9 @@ MATRIX: dict[tuple[str, str], Expect] = {
     ("get", "/api/v1/studies/{study_id}/pool"): Expect(
         "/api/v1/studies/{study}/pool", _researcher_only()
     ),
+    ("get", "/api/v1/studies/{study_id}/quality"): Expect(
+        "/api/v1/studies/{study}/quality", _researcher_only()
+    ),
     ("post", "/api/v1/studies/{study_id}/join"): Expect(  # join links are public by design
         "/api/v1/studies/{study}/join", _everyone(201), json=lambda w: {}
     ),
