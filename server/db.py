@@ -73,6 +73,12 @@ def _use_wal(cur: Any, wait_s: float = 30.0) -> None:
             time.sleep(0.05)
 
 
+SQLITE_POOL_SIZE = 8
+SQLITE_POOL_OVERFLOW = 72
+"""SQLite connections kept open / opened beyond them: together above the threadpool's 40
+threads plus the in-process workers' (`make_engine`)."""
+
+
 def make_engine(settings: Settings) -> Engine:
     url = settings.database_url
     if not settings.is_sqlite:
@@ -80,7 +86,18 @@ def make_engine(settings: Settings) -> Engine:
     path = sqlite_path(url)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-    engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30})
+    # Room for every thread that can hold a connection at once: units that found the
+    # writer lock taken wait for it in the threadpool (anyio's 40 threads) holding their
+    # connection, and a unit on the event loop that then needs one must never wait for
+    # the pool: it would block the loop while holding the writer lock they wait on (a
+    # 30 s stall per pool timeout under 20 long-polling participants). A SQLite
+    # connection is a file handle, so the cap costs nothing until it is used.
+    engine = create_engine(
+        url,
+        connect_args={"check_same_thread": False, "timeout": 30},
+        pool_size=SQLITE_POOL_SIZE,
+        max_overflow=SQLITE_POOL_OVERFLOW,
+    )
     synchronous = {"FULL": "FULL", "NORMAL": "NORMAL"}[settings.sqlite_synchronous]
 
     @event.listens_for(engine, "connect")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import time
 from pathlib import Path
 
 from sqlalchemy import func, select
@@ -75,3 +76,48 @@ def test_unit_runs_inline_when_free_and_in_a_thread_when_the_writer_is_held(
     loop_thread, free, busy, released = out[0]
     assert free == loop_thread  # writer free: no thread hop
     assert busy != loop_thread and released == 1  # writer held: ran in a thread, waited
+
+
+def test_the_writer_gets_another_connection_while_forty_units_wait_for_it(
+    tmp_path: Path,
+) -> None:
+    """Units that find the writer taken wait in the threadpool holding a connection; the
+    writer must still get one more (here a raw read) without waiting for the pool: an
+    exhausted pool stalled 20 long-polling participants for 30 s at a time."""
+    settings = _settings(tmp_path)
+    migrate(settings)
+    engine = make_engine(settings)
+    factory = make_session_factory(engine)
+    holder_in = threading.Event()
+    took: list[float] = []
+
+    def hold_writer() -> None:
+        with factory() as db:
+            db.scalar(select(func.count()).select_from(Researcher))
+            holder_in.set()
+            time.sleep(1.0)  # meanwhile the units below park in the threadpool
+            t0 = time.monotonic()
+            raw = engine.raw_connection()
+            try:
+                raw.cursor().execute("SELECT 1")
+            finally:
+                raw.close()
+            took.append(time.monotonic() - t0)
+            db.commit()
+
+    async def main() -> list[tuple[int, int]]:
+        t = threading.Thread(target=hold_writer)
+        t.start()
+        assert holder_in.wait(10)
+        sessions = [factory() for _ in range(40)]
+        try:
+            return await asyncio.gather(*(run_unit(settings, db, _count_in) for db in sessions))
+        finally:
+            for db in sessions:
+                db.close()
+            t.join(60)
+
+    counts = asyncio.run(main())
+    assert len(counts) == 40 and all(n == 0 for n, _ in counts)
+    assert took and took[0] < 5.0, f"the writer waited {took} s for a pool connection"
+    engine.dispose()
