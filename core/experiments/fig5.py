@@ -166,6 +166,10 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
                 "mode_mean_error": e["mode"].mean(axis=0).round(6).tolist(),
                 "worst_change": round(float((e["heldout"][:, -1] - e["heldout"][:, 0]).max()), 6),
                 "sessions_worse": int((e["heldout"][:, -1] > e["heldout"][:, 0]).sum()),
+                # The same by the mode: the estimate a finite Φ can express, never below
+                # the floor, so a start closer than any candidate cannot count against it.
+                "mode_worst_change": round(float((e["mode"][:, -1] - e["mode"][:, 0]).max()), 6),
+                "mode_sessions_worse": int((e["mode"][:, -1] > e["mode"][:, 0]).sum()),
             }
             for level, e in errs.items()
         }

@@ -21,6 +21,8 @@ def test_fig5_quick_writes_outputs_and_claims_direction(tmp_path: Path) -> None:
         for level in LEVELS:
             for key in ("mean_error", "std_error", "own_mean_error", "mode_mean_error"):
                 assert len(summary[task][level][key]) == len(summary["steps"])
+            for key in ("sessions_worse", "mode_sessions_worse"):
+                assert 0 <= summary[task][level][key] <= summary["config"]["sessions"]
         # Held-out errors: perfect preferences reduce the error, perfectly wrong ones
         # end above the start and above the perfect teacher's end.
         held = summary[task]
