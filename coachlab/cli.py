@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from coachlab import bench_cli, export_cli
+from coachlab import bench_cli, export_cli, heldout_cli
 from core import pretrain_cli
 from core.experiments import cli as experiments_cli
 from server import cli as server_cli
@@ -18,6 +18,7 @@ def build_parser() -> argparse.ArgumentParser:
     experiments_cli.register(sub)
     bench_cli.register(sub)
     export_cli.register(sub)
+    heldout_cli.register(sub)
     pretrain_cli.register(sub)
     server_cli.register(sub)
     return parser

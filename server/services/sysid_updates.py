@@ -111,7 +111,7 @@ def warm_up(settings: Settings) -> None:
         select_query(belief, values, 2, "infogain", np.random.default_rng(0), None)
 
 
-def _candidates(session: StudySession) -> CandidateSet:
+def session_candidates(session: StudySession) -> CandidateSet:
     cfg = study_config(session.study)
     return CandidateSet(np.array(candidate_values(cfg)), name="phi", units="")
 
@@ -119,7 +119,7 @@ def _candidates(session: StudySession) -> CandidateSet:
 def _estimate(model: SIModel, session: StudySession) -> tuple[float, list[float]]:
     assert session.probe_slices is not None
     probe = npy_load(session.probe_slices)
-    cands = _candidates(session)
+    cands = session_candidates(session)
     with torch.no_grad():
         belief = model.session_distribution(probe)[0].double().numpy()
     return cands.mean(belief), belief.tolist()
@@ -306,7 +306,7 @@ def _first_version(
         return
     assert session.true_phi is not None
     task = check_task(study_config(session.study).task)
-    cands = _candidates(session)
+    cands = session_candidates(session)
     # The session's own slices: one whole episode in the true env, the controller
     # believing the prior (the middle of Φ), as Fig 5's sessions (core.sysid.slices.
     # rollout_slices). A clip-length probe sees mostly the approach, not the contact

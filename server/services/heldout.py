@@ -1,0 +1,118 @@
+"""A study's SI scored on fresh rollouts of each session's world: the held-out figure.
+
+The server scores every answer on the session's own slices (its probe rollout, the
+slices Eq 2/3 are applied to), which is what the dashboard plots. docs/learning.md's
+headline is the error on rollouts SI was never tuned on; this rolls each preference
+session's world out again (its hidden true φ, the controller believing the middle of
+Φ as the probe did, new seeds) and reads the session's first and last SI versions
+there, so a study run through the API is scored as the experiments score theirs.
+For researchers after a study: it runs the rollouts in the caller's process.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session, undefer
+
+from core.sysid.slices import rollout_slices
+from core.tasks import make_env
+from core.types import check_task
+from server.models import ModelVersion, Study, StudySession
+from server.services.blobs import npy_load
+from server.services.studies import study_config
+from server.services.sysid_updates import session_candidates, si_from_bytes
+from server.statuses import ModelKind
+
+HELDOUT_ROLLOUTS = 2
+"""Fresh rollouts per session, as core's experiments (`sysid_common.HELDOUT_ROLLOUTS`)."""
+
+
+def heldout_seeds(session_seed: int, rollouts: int) -> list[int]:
+    """Rollout seeds drawn from the session's seed, never the probe's own seed."""
+    seeds = np.random.default_rng([session_seed, 11]).integers(2**31 - 1, size=rollouts)
+    return [int(s) for s in seeds if int(s) != session_seed]
+
+
+def session_heldout(
+    db: Session, session: StudySession, controller: Any, env: Any, rollouts: int
+) -> dict[str, Any] | None:
+    """Start and final SI error of `session` on `rollouts` fresh rollouts and on its own
+    slices, with the nearest-candidate floor; None for a session with no SI version."""
+    versions = db.scalars(
+        select(ModelVersion)
+        .options(undefer(ModelVersion.weights))
+        .where(ModelVersion.session_id == session.id, ModelVersion.kind == ModelKind.SI)
+        .order_by(ModelVersion.number)
+    ).all()
+    if not versions or session.true_phi is None or session.probe_slices is None:
+        return None
+    cands = session_candidates(session)
+    middle = float(cands.values[len(cands) // 2])
+    phi = float(session.true_phi)
+    heldout = np.concatenate(
+        [
+            rollout_slices(env, controller, phi, middle, seed, None)
+            for seed in heldout_seeds(session.seed, rollouts)
+        ]
+    )
+    own = npy_load(session.probe_slices)
+
+    def errors(v: ModelVersion) -> dict[str, float]:
+        assert v.weights is not None
+        si = si_from_bytes(v.weights)
+        return {
+            "heldout": abs(si.estimate(heldout, cands) - phi),
+            "heldout_mode": abs(si.mode(heldout, cands) - phi),
+            "own": abs(si.estimate(own, cands) - phi),
+        }
+
+    return {
+        "session_id": session.id,
+        "true_phi": phi,
+        "versions": len(versions),
+        "floor": float(np.abs(cands.values - phi).min()),
+        "start": errors(versions[0]),
+        "final": errors(versions[-1]),
+    }
+
+
+def study_heldout(
+    db: Session, study_id: str, controller: Any, rollouts: int = HELDOUT_ROLLOUTS
+) -> dict[str, Any]:
+    """`session_heldout` for every (non-pooled) session of a study, and the means."""
+    study = db.get(Study, study_id)
+    if study is None:
+        raise ValueError(f"study {study_id!r} is not in the configured database")
+    if rollouts < 1:
+        raise ValueError(f"rollouts must be at least 1, got {rollouts}")
+    task = check_task(study_config(study).task)
+    sessions = db.scalars(
+        select(StudySession)
+        .where(StudySession.study_id == study_id, StudySession.pooled.is_(False))
+        .order_by(StudySession.created_at)
+    ).all()
+    env = make_env(task)
+    try:
+        rows = [r for s in sessions if (r := session_heldout(db, s, controller, env, rollouts))]
+    finally:
+        env.close()
+    if not rows:
+        raise ValueError(f"study {study_id!r} has no session with a system-ID model yet")
+
+    def mean(part: str, key: str) -> float:
+        return float(np.mean([r[part][key] for r in rows]))
+
+    return {
+        "study": study_id,
+        "task": task,
+        "rollouts": rollouts,
+        "sessions": rows,
+        "mean": {
+            part: {key: mean(part, key) for key in ("heldout", "heldout_mode", "own")}
+            for part in ("start", "final")
+        },
+        "mean_floor": float(np.mean([r["floor"] for r in rows])),
+    }
