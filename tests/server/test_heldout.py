@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import json
 import uuid
+from pathlib import Path
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session, sessionmaker
 
+from coachlab.cli import main
 from core.policy.learned import load_or_expert
 from server.models import StudySession
 from server.services.blobs import npy_load
@@ -23,6 +26,8 @@ def test_a_study_is_scored_on_rollouts_it_never_saw(
     workers: Workers,
     settings: Settings,
     factory: sessionmaker[Session],
+    monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
 ) -> None:
     body = preference_study(budget=2, true_phi={"kind": "fixed", "value": 0.803})
     study = client.post("/api/v1/studies", json=body, headers=researcher).json()["id"]
@@ -37,9 +42,17 @@ def test_a_study_is_scored_on_rollouts_it_never_saw(
         assert client.post("/api/v1/session/answers", json=body, headers=me).status_code == 201
     workers.drain()
 
-    controller, _ = load_or_expert("wipe", settings.models_dir)
+    monkeypatch.setenv("COACHLAB_DATABASE_URL", settings.database_url)
+    monkeypatch.setenv("COACHLAB_DATA_DIR", str(settings.data_dir))
+    monkeypatch.setenv("COACHLAB_MODELS_DIR", str(settings.models_dir))
+    out = tmp_path / "heldout.json"
+    assert main(["heldout", "--study", study, "--rollouts", "1", "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    controller, label = load_or_expert("wipe", settings.models_dir)
+    assert report["controller"] == label and report["rollouts"] == 1
     with factory() as db:
-        report = study_heldout(db, study, controller, rollouts=1)
+        again = study_heldout(db, study, controller, rollouts=1)
+        assert again["sessions"] == report["sessions"]  # seeded: the same rollouts
         session = db.get(StudySession, report["sessions"][0]["session_id"])
         assert session is not None and session.probe_slices is not None
         own_seed, own = session.seed, npy_load(session.probe_slices)
@@ -57,8 +70,17 @@ def test_a_study_is_scored_on_rollouts_it_never_saw(
 
 
 def test_unknown_studies_and_no_rollouts_are_refused(
-    client: TestClient, researcher: dict[str, str], factory: sessionmaker[Session]
+    client: TestClient,
+    researcher: dict[str, str],
+    settings: Settings,
+    factory: sessionmaker[Session],
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
+    monkeypatch.setenv("COACHLAB_DATABASE_URL", settings.database_url)
+    monkeypatch.setenv("COACHLAB_DATA_DIR", str(settings.data_dir))
+    assert main(["heldout", "--study", "nope"]) == 2
+    assert "'nope' is not in the configured database" in capsys.readouterr().err
     study = client.post("/api/v1/studies", json=preference_study(), headers=researcher)
     with factory() as db:
         with pytest.raises(ValueError, match="not in the configured database"):
