@@ -43,7 +43,7 @@ LEFT_OUT_COLUMNS = {
     ("queries", "slices"): "re-exported per clip as the clips table's fragment arrays",
     ("model_versions", "weights"): "torch checkpoint bytes: large, and only torch reads them",
 }
-ORDER = ("created_at", "seq", "branch", "position", "number")
+ORDER = ("created_at", "received_at", "seq", "branch", "position", "number")
 """Columns that order a table's rows (those it has, in this order, then its key)."""
 
 
