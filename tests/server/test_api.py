@@ -5,14 +5,20 @@ from __future__ import annotations
 import itertools
 import json
 import uuid
-from typing import Any
 
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.models import Answer, Job, ModelVersion
-from tests.support.server import Workers, feedback_study, post_answer, preference_study
+from tests.support.server import (
+    Workers,
+    feedback_study,
+    join,
+    next_query,
+    post_answer,
+    preference_study,
+)
 
 
 def _counts(factory: sessionmaker[Session]) -> tuple[int, int, int]:
@@ -22,20 +28,6 @@ def _counts(factory: sessionmaker[Session]) -> tuple[int, int, int]:
             db.scalar(select(func.count()).select_from(Job)) or 0,
             db.scalar(select(func.count()).select_from(ModelVersion)) or 0,
         )
-
-
-def _join(client: TestClient, study_id: str) -> dict[str, str]:
-    r = client.post(f"/api/v1/studies/{study_id}/join", json={})
-    assert r.status_code == 201, r.text
-    return {"Authorization": f"Bearer {r.json()['token']}"}
-
-
-def _next(client: TestClient, me: dict[str, str], workers: Workers) -> dict[str, Any]:
-    workers.drain()
-    r = client.get("/api/v1/session/next", headers=me)
-    assert r.status_code == 200, r.text
-    q: dict[str, Any] = r.json()["query"]
-    return q
 
 
 def test_study_validation_and_auth(client: TestClient, researcher: dict[str, str]) -> None:
@@ -63,10 +55,10 @@ def test_feedback_session_bad_input_and_export(
     factory: sessionmaker[Session],
 ) -> None:
     study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()
-    me, other = _join(client, study["id"]), _join(client, study["id"])
+    me, other = join(client, study["id"]), join(client, study["id"])
     r = client.get("/api/v1/session/next", headers=me)
     assert r.status_code == 202 and r.headers["Retry-After"]
-    q = _next(client, me, workers)
+    q = next_query(client, me, workers)
     assert q["kind"] == "feedback" and len(q["clips"]) == 1 and q["model_version"] == 0
     assert q["feedback"]["rows"] == 2
     # The clip: Range, ETag, immutable caching.
@@ -128,7 +120,7 @@ def test_feedback_session_bad_input_and_export(
     assert _counts(factory) == after
 
     for _ in range(2):
-        q = _next(client, me, workers)
+        q = next_query(client, me, workers)
         r = post_answer(client, me, q["id"], feedback=1)
         assert r.status_code == 201
     workers.drain()
@@ -158,8 +150,8 @@ def test_preference_session(
     workers: Workers,
 ) -> None:
     study = client.post("/api/v1/studies", json=preference_study(), headers=researcher).json()
-    me = _join(client, study["id"])
-    q = _next(client, me, workers)
+    me = join(client, study["id"])
+    q = next_query(client, me, workers)
     assert q["kind"] == "preference" and len(q["clips"]) == 2
     sid = client.get("/api/v1/session", headers=me).json()["session_id"]
     truth = client.get(f"/api/v1/sessions/{sid}/queries/{q['id']}/truth", headers=researcher)
@@ -172,7 +164,7 @@ def test_preference_session(
     choice = {"kind": "choice", "clip_id": q["clips"][1]["id"]}
     r = post_answer(client, me, q["id"], preference=choice)
     assert r.status_code == 201 and r.json()["choice"] == 1
-    q2 = _next(client, me, workers)
+    q2 = next_query(client, me, workers)
     assert q2["model_version"] == 1
     r = post_answer(client, me, q2["id"], preference={"kind": "tie"})
     assert r.status_code == 201

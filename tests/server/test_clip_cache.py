@@ -14,7 +14,7 @@ from server.schemas import StudyConfig
 from server.services.rendering import clip_key, clip_start_seed
 from server.settings import Settings
 from server.workers.runner import Worker
-from tests.support.server import Workers, preference_study
+from tests.support.server import Workers, join, preference_study, ready_query
 
 # Two candidates and one start state: every 2-way query of every session shows the same
 # two clips, so only the very first query renders anything.
@@ -24,19 +24,6 @@ SHARED = preference_study(
     true_phi={"kind": "fixed", "value": 0.84},
     speed={"start_states": 1},
 )
-
-
-def _join(client: TestClient, study_id: str) -> dict[str, str]:
-    r = client.post(f"/api/v1/studies/{study_id}/join", json={})
-    assert r.status_code == 201, r.text
-    return {"Authorization": f"Bearer {r.json()['token']}"}
-
-
-def _ready(client: TestClient, me: dict[str, str]) -> dict[str, Any]:
-    r = client.get("/api/v1/session/next", headers=me)
-    assert r.status_code == 200 and r.json()["status"] == "ready", r.text
-    q: dict[str, Any] = r.json()["query"]
-    return q
 
 
 def _choose(client: TestClient, me: dict[str, str], q: dict[str, Any]) -> None:
@@ -64,9 +51,9 @@ def test_sessions_that_need_the_same_clips_render_them_once(
     settings: Settings,
 ) -> None:
     study = client.post("/api/v1/studies", json=SHARED, headers=researcher).json()
-    first = _join(client, study["id"])
+    first = join(client, study["id"])
     workers.drain()
-    q1 = _ready(client, first)
+    q1 = ready_query(client, first)
     rendered = _shas(factory, q1["id"])
     assert [c for _, c in rendered] == [False, False]
     # The next query shows the same clips: ready from the cache in the update's own
@@ -75,12 +62,12 @@ def test_sessions_that_need_the_same_clips_render_them_once(
     sysid = Worker("sysid", settings, factory)
     sysid._setup()
     assert sysid.run_once()
-    q2 = _ready(client, first)
+    q2 = ready_query(client, first)
     assert sorted(_shas(factory, q2["id"])) == sorted((s, True) for s, _ in rendered)
 
-    second = _join(client, study["id"])
+    second = join(client, study["id"])
     workers.drain()
-    q = _ready(client, second)
+    q = ready_query(client, second)
     assert sorted(_shas(factory, q["id"])) == sorted((s, True) for s, _ in rendered)
     with factory() as db:
         entries = db.scalars(select(ClipCacheEntry)).all()

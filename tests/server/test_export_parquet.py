@@ -26,7 +26,14 @@ from core.policy.learned import load_or_expert
 from server.models import StudySession
 from server.services.exports.tables import is_secret, without_secrets
 from server.settings import Settings
-from tests.support.server import Workers, feedback_study, post_answer, preference_study
+from tests.support.server import (
+    Workers,
+    feedback_study,
+    join,
+    next_query,
+    post_answer,
+    preference_study,
+)
 
 ENTITIES = (
     "studies",
@@ -41,35 +48,21 @@ ENTITIES = (
 )
 
 
-def _join(client: TestClient, study_id: str) -> dict[str, str]:
-    r = client.post(f"/api/v1/studies/{study_id}/join", json={})
-    assert r.status_code == 201, r.text
-    return {"Authorization": f"Bearer {r.json()['token']}"}
-
-
-def _next(client: TestClient, me: dict[str, str], workers: Workers) -> dict[str, Any]:
-    workers.drain()
-    r = client.get("/api/v1/session/next", headers=me)
-    assert r.status_code == 200, r.text
-    q: dict[str, Any] = r.json()["query"]
-    return q
-
-
 def run_study(client: TestClient, researcher: dict[str, str], workers: Workers) -> str:
     """A 3-way preference study: two sessions answer (a choice and a tie; a choice and a
     can't-tell), a third joins and never answers."""
     body = preference_study(n_way=3)
     study: str = client.post("/api/v1/studies", json=body, headers=researcher).json()["id"]
     for second in ({"kind": "tie"}, {"kind": "cant_tell"}):
-        me = _join(client, study)
-        q = _next(client, me, workers)
+        me = join(client, study)
+        q = next_query(client, me, workers)
         r = post_answer(
             client, me, q["id"], preference={"kind": "choice", "clip_id": q["clips"][2]["id"]}
         )
         assert r.status_code == 201, r.text
-        q = _next(client, me, workers)
+        q = next_query(client, me, workers)
         assert post_answer(client, me, q["id"], preference=second).status_code == 201
-    _join(client, study)
+    join(client, study)
     workers.drain()
     return study
 
@@ -218,8 +211,10 @@ def test_pooled_sessions_are_no_ones_data(
     body = preference_study(speed={"pool_size": 1})
     study: str = client.post("/api/v1/studies", json=body, headers=researcher).json()["id"]
     workers.drain()
-    me = _join(client, study)
-    q = _next(client, me, workers)  # the join claimed the pooled session, and a new one is made
+    me = join(client, study)
+    q = next_query(
+        client, me, workers
+    )  # the join claimed the pooled session, and a new one is made
     assert post_answer(client, me, q["id"], preference={"kind": "tie"}).status_code == 201
     workers.drain()
     joined = client.get("/api/v1/session", headers=me).json()["session_id"]
@@ -246,9 +241,9 @@ def test_feedback_steps_export_with_their_resume_state(
     names its task and camera (no fragment: steps are not preference clips), and each
     shown step keeps the snapshot the next step resumes from."""
     study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()["id"]
-    me = _join(client, study)
+    me = join(client, study)
     for verdict in (1, -1):
-        q = _next(client, me, workers)
+        q = next_query(client, me, workers)
         assert post_answer(client, me, q["id"], feedback=verdict).status_code == 201
     workers.drain()
     rows = _jsonl(client, researcher, study)

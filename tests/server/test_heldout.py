@@ -17,7 +17,7 @@ from server.models import StudySession
 from server.services.blobs import npy_load
 from server.services.heldout import heldout_seeds, study_heldout
 from server.settings import Settings
-from tests.support.server import Workers, preference_study
+from tests.support.server import Workers, join, next_query, preference_study
 
 
 def test_a_study_is_scored_on_rollouts_it_never_saw(
@@ -31,12 +31,9 @@ def test_a_study_is_scored_on_rollouts_it_never_saw(
 ) -> None:
     body = preference_study(budget=2, true_phi={"kind": "fixed", "value": 0.803})
     study = client.post("/api/v1/studies", json=body, headers=researcher).json()["id"]
-    r = client.post(f"/api/v1/studies/{study}/join", json={})
-    assert r.status_code == 201, r.text
-    me = {"Authorization": f"Bearer {r.json()['token']}"}
+    me = join(client, study)
     for _ in range(2):
-        workers.drain()
-        q = client.get("/api/v1/session/next", headers=me).json()["query"]
+        q = next_query(client, me, workers)
         answer = {"kind": "choice", "clip_id": q["clips"][0]["id"]}
         body = {"answer_id": uuid.uuid4().hex, "query_id": q["id"], "preference": answer}
         assert client.post("/api/v1/session/answers", json=body, headers=me).status_code == 201

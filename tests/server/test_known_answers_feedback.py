@@ -4,8 +4,6 @@ that verdict for the page, and neither answer updates π_abstract."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
@@ -15,7 +13,7 @@ from server.models import ModelVersion, Query
 from server.schemas import QualityConfig, StudyConfig
 from server.services.known_answers import query_role
 from server.statuses import QueryKind, QueryRole
-from tests.support.server import Workers, feedback_study, post_answer
+from tests.support.server import Workers, feedback_study, next_when_ready, post_answer
 
 QUALITY = {"practice_feedback": 1, "catch_rate": 0.5}
 WANTED = [QueryRole.PRACTICE, QueryRole.CATCH, QueryRole.LEARN]
@@ -31,15 +29,6 @@ def _study_seed() -> int:
     raise AssertionError("no seed opens the stream as wanted")
 
 
-def _next(client: TestClient, me: dict[str, str], workers: Workers) -> dict[str, Any]:
-    for _ in range(50):
-        workers.drain()
-        nxt = client.get("/api/v1/session/next", headers=me).json()
-        if nxt["status"] != "rendering":
-            return nxt
-    raise AssertionError("the next step never became ready")
-
-
 def test_practice_and_catch_steps_have_obvious_verdicts_and_teach_nothing(
     client: TestClient,
     researcher: dict[str, str],
@@ -52,7 +41,7 @@ def test_practice_and_catch_steps_have_obvious_verdicts_and_teach_nothing(
     me = {"Authorization": f"Bearer {joined['token']}"}
     sid = joined["session_id"]
     for i, role in enumerate(WANTED):
-        nxt = _next(client, me, workers)
+        nxt = next_when_ready(client, me, workers)
         assert nxt["status"] == "ready", nxt
         q = nxt["query"]
         with factory() as db:

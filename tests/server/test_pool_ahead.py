@@ -18,14 +18,7 @@ from server.models import ModelVersion, Query
 from server.services.preference_ahead import AHEAD_BRANCH
 from server.settings import Settings
 from server.workers.runner import Worker
-from tests.support.server import Workers, feedback_study, preference_study
-
-
-def _ready(client: TestClient, me: dict[str, str]) -> dict[str, Any]:
-    r = client.get("/api/v1/session/next", headers=me)
-    assert r.status_code == 200 and r.json()["status"] == "ready", r.text
-    q: dict[str, Any] = r.json()["query"]
-    return q
+from tests.support.server import Workers, feedback_study, preference_study, ready_query
 
 
 def _tie(client: TestClient, me: dict[str, str], q: dict[str, Any]) -> None:
@@ -59,10 +52,10 @@ def test_the_next_preference_is_ready_before_the_answer_and_replanned_when_it_is
     workers.drain()
     # Query 1 was planned with query 0, by the same version, and rendered already.
     assert _queries(factory, sid) == [(0, -1, "ready", 0), (1, AHEAD_BRANCH, "ready", 0)]
-    q0 = _ready(client, me)
+    q0 = ready_query(client, me)
     _tie(client, me, q0)
     # No worker has run since the answer: the next query is there at once.
-    q1 = _ready(client, me)
+    q1 = ready_query(client, me)
     assert q1["seq"] == 1 and q1["model_version"] == 0
     sysid = Worker("sysid", settings, factory)
     sysid._setup()
@@ -79,7 +72,7 @@ def test_the_next_preference_is_ready_before_the_answer_and_replanned_when_it_is
         (3, AHEAD_BRANCH, "rendering", 2),
     ]
     workers.drain()
-    q2 = _ready(client, me)
+    q2 = ready_query(client, me)
     assert q2["seq"] == 2 and q2["model_version"] == 2  # with the last answer
 
 
@@ -94,14 +87,14 @@ def test_an_ahead_query_answered_before_the_last_update_stays_the_one_shown(
     r = client.post(f"/api/v1/studies/{study['id']}/join", json={}).json()
     me, sid = {"Authorization": f"Bearer {r['token']}"}, r["session_id"]
     workers.drain()
-    _tie(client, me, _ready(client, me))
-    _tie(client, me, _ready(client, me))  # query 1 answered before answer 0's update ran
+    _tie(client, me, ready_query(client, me))
+    _tie(client, me, ready_query(client, me))  # query 1 answered before answer 0's update ran
     workers.drain()
     live = [(seq, b, st) for seq, b, st, _ in _queries(factory, sid) if st != "discarded"]
     # One query per position: query 1 is the one answered, never planned a second time.
     assert [seq for seq, _, _ in live] == [0, 1, 2, 3]
     assert live[1] == (1, AHEAD_BRANCH, "answered")
-    assert _ready(client, me)["seq"] == 2
+    assert ready_query(client, me)["seq"] == 2
 
 
 def test_the_feedback_branch_rendered_first_is_the_one_a_judging_participant_needs(
@@ -119,7 +112,7 @@ def test_the_feedback_branch_rendered_first_is_the_one_a_judging_participant_nee
         r = client.post(f"/api/v1/studies/{study['id']}/join", json={}).json()
         me, sid = {"Authorization": f"Bearer {r['token']}"}, r["session_id"]
         workers.drain()
-        q = _ready(client, me)
+        q = ready_query(client, me)
         for seq in range(1, 8):
             truth = client.get(
                 f"/api/v1/sessions/{sid}/queries/{q['id']}/truth", headers=researcher
@@ -134,7 +127,7 @@ def test_the_feedback_branch_rendered_first_is_the_one_a_judging_participant_nee
             body = {"answer_id": uuid.uuid4().hex, "query_id": q["id"], "feedback": f}
             assert client.post("/api/v1/session/answers", json=body, headers=me).status_code == 201
             workers.drain()
-            q = _ready(client, me)
+            q = ready_query(client, me)
             with factory() as db:
                 chosen = db.get(Query, q["id"])
                 assert chosen is not None and chosen.branch == rendered[0], (seq, rendered)

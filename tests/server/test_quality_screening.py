@@ -4,8 +4,6 @@ stored but create no model version."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
@@ -15,7 +13,7 @@ from server.models import Answer, ModelVersion, Query, StudySession
 from server.schemas import QualityConfig, StudyConfig
 from server.services.known_answers import known_choice, query_role
 from server.statuses import QueryKind, QueryRole
-from tests.support.server import Workers, post_answer, preference_study
+from tests.support.server import Workers, next_when_ready, post_answer, preference_study
 
 QUALITY = {
     "practice_preference": 1,
@@ -36,15 +34,6 @@ def _study_seed() -> int:
         if roles == WANTED:
             return seed
     raise AssertionError("no seed opens the stream as wanted")
-
-
-def _next(client: TestClient, me: dict[str, str], workers: Workers) -> dict[str, Any]:
-    for _ in range(50):
-        workers.drain()
-        nxt = client.get("/api/v1/session/next", headers=me).json()
-        if nxt["status"] != "rendering":
-            return nxt
-    raise AssertionError("the next query never became ready")
 
 
 def _versions(factory: sessionmaker[Session], session_id: str) -> int:
@@ -74,7 +63,7 @@ def test_failed_catches_screen_out_and_later_answers_do_not_learn(
     shas: dict[str, list[str]] = {}
     roles = []
     for i in range(5):
-        nxt = _next(client, me, workers)
+        nxt = next_when_ready(client, me, workers)
         assert nxt["status"] == "ready"
         q = nxt["query"]
         role = _role(factory, q["id"])

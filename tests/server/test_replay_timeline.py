@@ -4,27 +4,19 @@ the participant got them, the answer with its response time, and the model after
 from __future__ import annotations
 
 from datetime import UTC, datetime, timedelta
-from typing import Any
 
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.services.researchers import add_researcher
-from tests.support.server import Workers, feedback_study, post_answer, preference_study
-
-
-def _join(client: TestClient, study_id: str) -> dict[str, str]:
-    r = client.post(f"/api/v1/studies/{study_id}/join", json={})
-    assert r.status_code == 201, r.text
-    return {"Authorization": f"Bearer {r.json()['token']}"}
-
-
-def _next(client: TestClient, me: dict[str, str], workers: Workers) -> dict[str, Any]:
-    workers.drain()
-    r = client.get("/api/v1/session/next", headers=me)
-    assert r.status_code == 200, r.text
-    q: dict[str, Any] = r.json()["query"]
-    return q
+from tests.support.server import (
+    Workers,
+    feedback_study,
+    join,
+    next_query,
+    post_answer,
+    preference_study,
+)
 
 
 def _times(seconds: float) -> dict[str, str]:
@@ -40,13 +32,13 @@ def test_preference_timeline_lists_clips_answers_and_estimates(
     factory: sessionmaker[Session],
 ) -> None:
     study = client.post("/api/v1/studies", json=preference_study(), headers=researcher).json()
-    me = _join(client, study["id"])
+    me = join(client, study["id"])
     seen = []
-    q = _next(client, me, workers)
+    q = next_query(client, me, workers)
     seen.append(q)
     choice = {"kind": "choice", "clip_id": q["clips"][1]["id"]}
     assert post_answer(client, me, q["id"], preference=choice, **_times(4.5)).status_code == 201
-    q = _next(client, me, workers)
+    q = next_query(client, me, workers)
     seen.append(q)
     assert (
         post_answer(client, me, q["id"], preference={"kind": "tie"}, **_times(2)).status_code == 201
@@ -86,10 +78,10 @@ def test_feedback_timeline_shows_the_coverage_after_each_step(
     client: TestClient, researcher: dict[str, str], workers: Workers
 ) -> None:
     study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()
-    me = _join(client, study["id"])
+    me = join(client, study["id"])
     verdicts = [1, -1, 0]
     for v in verdicts:
-        q = _next(client, me, workers)
+        q = next_query(client, me, workers)
         assert post_answer(client, me, q["id"], feedback=v).status_code == 201
     workers.drain()
     sid = client.get("/api/v1/session", headers=me).json()["session_id"]

@@ -124,6 +124,38 @@ def workers(settings: Settings, factory: sessionmaker[Session]) -> Workers:
     return Workers(settings, factory)
 
 
+def join(client: TestClient, study_id: str) -> dict[str, str]:
+    """Join `study_id` as a new participant: their Authorization headers."""
+    r = client.post(f"/api/v1/studies/{study_id}/join", json={})
+    assert r.status_code == 201, r.text
+    return {"Authorization": f"Bearer {r.json()['token']}"}
+
+
+def ready_query(client: TestClient, me: dict[str, str]) -> dict[str, Any]:
+    """Participant `me`'s next query, which must be ready now."""
+    r = client.get("/api/v1/session/next", headers=me)
+    assert r.status_code == 200 and r.json()["status"] == "ready", r.text
+    q: dict[str, Any] = r.json()["query"]
+    return q
+
+
+def next_query(client: TestClient, me: dict[str, str], workers: Workers) -> dict[str, Any]:
+    """Participant `me`'s next query once the workers have nothing left to do."""
+    workers.drain()
+    return ready_query(client, me)
+
+
+def next_when_ready(client: TestClient, me: dict[str, str], workers: Workers) -> dict[str, Any]:
+    """GET next (the whole reply: a query, or complete) once it is not rendering, pumping
+    the workers between tries."""
+    for _ in range(50):
+        workers.drain()
+        nxt: dict[str, Any] = client.get("/api/v1/session/next", headers=me).json()
+        if nxt["status"] != "rendering":
+            return nxt
+    raise AssertionError("the next query never became ready")
+
+
 def post_answer(client: TestClient, me: dict[str, str], query_id: str, **answer: Any) -> Response:
     """POST participant `me`'s answer `answer` to `query_id`, under a fresh answer id."""
     body = {"answer_id": uuid.uuid4().hex, "query_id": query_id, **answer}

@@ -27,7 +27,7 @@ from server.settings import Settings
 from server.statuses import JobStatus
 from server.workers import runner
 from server.workers.runner import Worker
-from tests.support.server import Workers, feedback_study
+from tests.support.server import Workers, feedback_study, join
 
 
 @contextmanager
@@ -47,16 +47,10 @@ def _count(factory: sessionmaker[Session], model: Any) -> int:
         return db.scalar(select(func.count()).select_from(model)) or 0
 
 
-def _join(client: TestClient, study: str) -> dict[str, str]:
-    r = client.post(f"/api/v1/studies/{study}/join", json={})
-    assert r.status_code == 201
-    return {"Authorization": f"Bearer {r.json()['token']}"}
-
-
 def _join_new_study(client: TestClient, researcher: dict[str, str]) -> dict[str, str]:
     """A participant's headers, joined to a new feedback study."""
     study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()
-    return _join(client, study["id"])
+    return join(client, study["id"])
 
 
 def _versions(db: Session, answer_id: object) -> list[ModelVersion]:
