@@ -24,23 +24,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from server.bootstrap import migrate
-    from server.db import make_engine, make_session_factory
-    from server.models import Study
+    from coachlab.store import configured_store
     from server.services.exports.files import write_export
-    from server.settings import Settings
+    from server.services.studies import existing_study
 
-    settings = Settings()
-    migrate(settings)
-    engine = make_engine(settings)
-    try:
-        factory = make_session_factory(engine)
+    with configured_store() as (_, factory):
         with factory() as db:
-            if db.get(Study, args.study) is None:
-                raise ValueError(f"study {args.study!r} is not in the configured database")
+            existing_study(db, args.study)
         counts = write_export(factory, args.study, args.format, args.out)
-    finally:
-        engine.dispose()
     print(
         json.dumps(
             {"study": args.study, "format": args.format, "out": str(args.out), "rows": counts}

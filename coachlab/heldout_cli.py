@@ -29,41 +29,30 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 def _heldout(args: argparse.Namespace) -> int:
     from sqlalchemy import select
 
+    from coachlab.store import configured_store
     from core.policy.learned import load_or_expert
-    from server.bootstrap import migrate
-    from server.db import make_engine, make_session_factory
-    from server.models import Study, StudySession
+    from server.models import StudySession
     from server.services.heldout import study_heldout
-    from server.services.studies import study_config
-    from server.settings import Settings
+    from server.services.studies import existing_study, study_config
     from server.statuses import CONTROLLER_PENDING
 
-    settings = Settings()
-    migrate(settings)
-    engine = make_engine(settings)
-    try:
-        with make_session_factory(engine)() as db:
-            study = db.get(Study, args.study)
-            if study is None:
-                raise ValueError(f"study {args.study!r} is not in the configured database")
-            task = study_config(study).task
-            controller, label = load_or_expert(task, settings.models_dir)
-            filmed = set(
-                db.scalars(
-                    select(StudySession.controller).where(
-                        StudySession.study_id == args.study, StudySession.pooled.is_(False)
-                    )
+    with configured_store() as (settings, factory), factory() as db:
+        task = study_config(existing_study(db, args.study)).task
+        controller, label = load_or_expert(task, settings.models_dir)
+        filmed = set(
+            db.scalars(
+                select(StudySession.controller).where(
+                    StudySession.study_id == args.study, StudySession.pooled.is_(False)
                 )
             )
-            other = filmed - {label, CONTROLLER_PENDING}
-            if other:
-                raise ValueError(
-                    f"sessions of {args.study!r} ran {sorted(other)}, this machine serves "
-                    f"{label!r}: point COACHLAB_MODELS_DIR at the checkpoints they used"
-                )
-            report = study_heldout(db, args.study, controller, args.rollouts)
-    finally:
-        engine.dispose()
+        )
+        other = filmed - {label, CONTROLLER_PENDING}
+        if other:
+            raise ValueError(
+                f"sessions of {args.study!r} ran {sorted(other)}, this machine serves "
+                f"{label!r}: point COACHLAB_MODELS_DIR at the checkpoints they used"
+            )
+        report = study_heldout(db, args.study, controller, args.rollouts)
     report["controller"] = label
     text = json.dumps(report, indent=2)
     if args.out is not None:

@@ -20,9 +20,9 @@ from sqlalchemy.orm import Session, undefer
 from core.sysid.slices import rollout_slices
 from core.tasks import make_env
 from core.types import check_task
-from server.models import ModelVersion, Study, StudySession
+from server.models import ModelVersion, StudySession
 from server.services.blobs import npy_load
-from server.services.studies import study_config
+from server.services.studies import existing_study, study_config
 from server.services.sysid_updates import session_candidates, si_from_bytes
 from server.statuses import ModelKind
 
@@ -83,9 +83,7 @@ def study_heldout(
     db: Session, study_id: str, controller: Any, rollouts: int = HELDOUT_ROLLOUTS
 ) -> dict[str, Any]:
     """`session_heldout` for every (non-pooled) session of a study, and the means."""
-    study = db.get(Study, study_id)
-    if study is None:
-        raise ValueError(f"study {study_id!r} is not in the configured database")
+    study = existing_study(db, study_id)
     if rollouts < 1:
         raise ValueError(f"rollouts must be at least 1, got {rollouts}")
     task = check_task(study_config(study).task)

@@ -99,6 +99,15 @@ def create_study(db: Session, owner: Researcher, body: StudyCreate, is_demo: boo
     return study
 
 
+def existing_study(db: Session, study_id: str) -> Study:
+    """The study `study_id`, or ValueError: for callers that read the store directly
+    (the command line), where there is no researcher to scope it to."""
+    study = db.get(Study, study_id)
+    if study is None:
+        raise ValueError(f"study {study_id!r} is not in the configured database")
+    return study
+
+
 def study_config(study: Study) -> StudyConfig:
     return StudyConfig.model_validate(study.config)
 
