@@ -1,6 +1,7 @@
 """answer quality control
 
-Reserved revision (nothing changes yet): filled in by the work it names.
+Empty: answer quality control needed no schema change (it reads query roles, 0004).
+Kept so that databases already stamped with this revision still migrate.
 
 Revision ID: 0006_quality
 Revises: 0005_crowd

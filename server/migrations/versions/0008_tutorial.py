@@ -1,6 +1,7 @@
 """tutorial and practice
 
-Reserved revision (nothing changes yet): filled in by the work it names.
+Empty: the tutorial and practice queries needed no schema change (practice is a
+query role, 0004). Kept so that databases already stamped with it still migrate.
 
 Revision ID: 0008_tutorial
 Revises: 0007_clip_cache
