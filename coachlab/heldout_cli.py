@@ -40,11 +40,7 @@ def _heldout(args: argparse.Namespace) -> int:
         task = study_config(existing_study(db, args.study)).task
         controller, label = load_or_expert(task, settings.models_dir)
         filmed = set(
-            db.scalars(
-                select(StudySession.controller).where(
-                    StudySession.study_id == args.study, StudySession.pooled.is_(False)
-                )
-            )
+            db.scalars(select(StudySession.controller).where(StudySession.held_in(args.study)))
         )
         other = filmed - {label, CONTROLLER_PENDING}
         if other:

@@ -23,8 +23,10 @@ from sqlalchemy import (
     String,
     TypeDecorator,
     UniqueConstraint,
+    and_,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+from sqlalchemy.sql.elements import ColumnElement
 
 from server.security import new_id
 from server.statuses import JobStatus, QueryRole, SessionStatus
@@ -153,6 +155,12 @@ class StudySession(Base):
     a join claims it. Pooled sessions are not shown to researchers or counted."""
 
     study: Mapped[Study] = relationship(back_populates="sessions")
+
+    @classmethod
+    def held_in(cls, study_id: str) -> ColumnElement[bool]:
+        """A WHERE clause: `study_id`'s sessions that participants hold, not the pool's
+        (those are nobody's yet: never listed, counted, exported or scored)."""
+        return and_(cls.study_id == study_id, cls.pooled.is_(False))
 
 
 class Query(Base):

@@ -88,9 +88,7 @@ def study_heldout(
         raise ValueError(f"rollouts must be at least 1, got {rollouts}")
     task = check_task(study_config(study).task)
     sessions = db.scalars(
-        select(StudySession)
-        .where(StudySession.study_id == study_id, StudySession.pooled.is_(False))
-        .order_by(StudySession.created_at)
+        select(StudySession).where(StudySession.held_in(study_id)).order_by(StudySession.created_at)
     ).all()
     env = make_env(task)
     try:

@@ -130,11 +130,7 @@ def check_capacity(db: Session, study: Study, cfg: StudyConfig) -> None:
         select(func.count())
         .select_from(StudySession)
         .join(Participant, Participant.id == StudySession.participant_id)
-        .where(
-            StudySession.study_id == study.id,
-            Participant.declined_at.is_(None),
-            StudySession.pooled.is_(False),  # nobody's yet (server.services.pool)
-        )
+        .where(StudySession.held_in(study.id), Participant.declined_at.is_(None))
     )
     if limits.max_sessions is not None:
         n = db.scalar(counted) or 0

@@ -54,9 +54,7 @@ def session_public(s: StudySession) -> SessionPublic:
 
 def sessions_of(db: Session, study: Study) -> list[SessionPublic]:
     rows = db.scalars(
-        select(StudySession)
-        .where(StudySession.study_id == study.id, StudySession.pooled.is_(False))
-        .order_by(StudySession.created_at)
+        select(StudySession).where(StudySession.held_in(study.id)).order_by(StudySession.created_at)
     ).all()
     return [session_public(s) for s in rows]
 

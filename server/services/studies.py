@@ -128,12 +128,7 @@ def session_config(session: StudySession) -> StudyConfig:
 def to_public(db: Session, study: Study) -> StudyPublic:
     cfg = study_config(study)
     n = (
-        db.scalar(
-            select(func.count()).where(
-                StudySession.study_id == study.id, StudySession.pooled.is_(False)
-            )
-        )
-        or 0
+        db.scalar(select(func.count()).where(StudySession.held_in(study.id))) or 0
     )  # pooled sessions are nobody's yet (server.services.pool)
     return StudyPublic(
         id=study.id,

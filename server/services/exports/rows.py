@@ -56,7 +56,7 @@ def session_ids(factory: sessionmaker[Session], study_id: str) -> list[str]:
         ids = list(
             db.scalars(
                 select(StudySession.id)
-                .where(StudySession.study_id == study_id, StudySession.pooled.is_(False))
+                .where(StudySession.held_in(study_id))
                 .order_by(StudySession.created_at, StudySession.id)
             )
         )
