@@ -440,7 +440,8 @@ class StudyConfig(Strict):
     coach_variant: str = Field(
         default=DEFAULT_ONLINE_VARIANT,
         description="COACH variant (core.planner.coach.ONLINE_VARIANTS; 'coach' is the "
-        "paper's Eq 1, 'untrained' switches COACH off); core's pick by default",
+        "paper's Eq 1, 'untrained' and 'untrained_on_desk' switch COACH off); core's "
+        "pick by default",
     )
     coach_alpha: float | None = Field(
         default=None, gt=0, le=100, description="COACH step size α (null: the variant's)"

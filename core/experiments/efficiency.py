@@ -40,6 +40,8 @@ from core.humans.registry import make_feedback_teacher
 from core.planner.coach import (
     COACH_VARIANTS,
     DEFAULT_ONLINE_VARIANT,
+    UNTRAINED_ON_DESK_VARIANT,
+    UNTRAINED_VARIANTS,
     CoachConfig,
     CoachLearner,
 )
@@ -53,6 +55,7 @@ TEACHERS: dict[str, str] = {"perfect": "perfect", "wrong_0.2": "mistake:0.2"}
 """Summary key -> feedback teacher spec (`core.humans.make_feedback_teacher`)."""
 
 UNTRAINED = "untrained"
+UNTRAINED_ON_DESK = UNTRAINED_ON_DESK_VARIANT
 
 
 @dataclass(frozen=True)
@@ -62,6 +65,7 @@ class EfficiencyConfig:
     grids: tuple[tuple[int, int], ...] = ((4, 4), (5, 5))
     variants: tuple[str, ...] = (
         UNTRAINED,
+        UNTRAINED_ON_DESK,
         "coach",
         "coach_alpha_1",
         "natural",
@@ -71,8 +75,9 @@ class EfficiencyConfig:
         "logit_features_bounded",
         "logit_features_bounded_replay",
         "logit_features_bounded_trace",
+        "logit_features_bounded_on_desk",
     )
-    """Names in `variants()` (UNTRAINED: the same loop, COACH off)."""
+    """Names in `variants()` or `UNTRAINED_VARIANTS` (the same loop, COACH off)."""
     teachers: tuple[str, ...] = ("perfect", "wrong_0.2")
     episodes: int = 12
     """Episodes per seed (each up to 3·R·C planner steps)."""
@@ -81,7 +86,12 @@ class EfficiencyConfig:
     executed: bool = True
     """Also run the 4 x 4 comparison with the expert executing each step in MuJoCo."""
     executed_seeds: tuple[int, ...] = tuple(range(5))
-    executed_variants: tuple[str, ...] = (UNTRAINED, "coach", DEFAULT_ONLINE_VARIANT)
+    executed_variants: tuple[str, ...] = (
+        UNTRAINED,
+        UNTRAINED_ON_DESK,
+        "coach",
+        DEFAULT_ONLINE_VARIANT,
+    )
 
 
 TUNING_SEEDS: tuple[int, ...] = tuple(range(1000, 1020))
@@ -90,7 +100,7 @@ TUNING_SEEDS: tuple[int, ...] = tuple(range(1000, 1020))
 FULL = EfficiencyConfig()
 QUICK = EfficiencyConfig(
     grids=((4, 4),),
-    variants=(UNTRAINED, "coach", DEFAULT_ONLINE_VARIANT),
+    variants=(UNTRAINED, UNTRAINED_ON_DESK, "coach", DEFAULT_ONLINE_VARIANT),
     episodes=6,
     eval_seeds=tuple(range(6)),
     executed=False,
@@ -100,11 +110,11 @@ QUICK = EfficiencyConfig(
 def variants() -> dict[str, CoachConfig]:
     """The COACH variants compared: core's named ones plus this figure's ablations."""
     out = dict(COACH_VARIANTS)
-    best = COACH_VARIANTS[DEFAULT_ONLINE_VARIANT]
+    base = "logit_features_bounded"
     out["coach_alpha_1"] = replace(COACH_VARIANTS["coach"], alpha=1.0)
-    out["logit_bounded"] = replace(best, features=False)
-    out[f"{DEFAULT_ONLINE_VARIANT}_replay"] = replace(best, replay=4)
-    out[f"{DEFAULT_ONLINE_VARIANT}_trace"] = replace(best, trace_decay=0.5)
+    out["logit_bounded"] = replace(COACH_VARIANTS[base], features=False)
+    out[f"{base}_replay"] = replace(COACH_VARIANTS[base], replay=4)
+    out[f"{base}_trace"] = replace(COACH_VARIANTS[base], trace_decay=0.5)
     return out
 
 
@@ -132,12 +142,15 @@ def run_grid(
     teacher: str,
     seed: int,
     episodes: int,
+    learn: bool = True,
 ) -> RunLog:
-    """COACH (cfg; None: untrained) on the R x C grid world with one verdict per step."""
+    """COACH (cfg; None: CoachConfig()) on the R x C grid world with one verdict per step;
+    `learn=False` (or cfg None) runs cfg's policy untrained."""
     spec = GridSpec.for_desk(rows, cols)
     world = GridWorld(spec)
     rng = np.random.default_rng([seed, rows, cols])
     fb = make_feedback_teacher(TEACHERS.get(teacher, teacher))
+    learn = learn and cfg is not None
     coach = CoachConfig() if cfg is None else cfg
     learner = CoachLearner(coach.policy(world.n_states, rows, cols), coach)
     log = RunLog()
@@ -153,7 +166,7 @@ def run_grid(
             nonzero += f != 0
             run = run + 1 if tr.wall_bump else 0
             log.max_wall_run = max(log.max_wall_run, run)
-            if cfg is not None:
+            if learn:
                 learner.update(state, action, f)
             state = world.state_index()
         m = world.metrics()
@@ -257,7 +270,7 @@ def grid_key(rows: int, cols: int) -> str:
 def _coach_section(
     cfg: EfficiencyConfig, rows_out: list[dict[str, Any]]
 ) -> dict[str, dict[str, dict[str, Any]]]:
-    table = {**variants(), UNTRAINED: None}
+    table = {**variants(), **UNTRAINED_VARIANTS}
     section: dict[str, dict[str, dict[str, Any]]] = {}
     for rows, cols in cfg.grids:
         g = grid_key(rows, cols)
@@ -266,7 +279,15 @@ def _coach_section(
             section[g][name] = {}
             for teacher in cfg.teachers:
                 logs = [
-                    run_grid(rows, cols, table[name], teacher, s, cfg.episodes)
+                    run_grid(
+                        rows,
+                        cols,
+                        table[name],
+                        teacher,
+                        s,
+                        cfg.episodes,
+                        name not in UNTRAINED_VARIANTS,
+                    )
                     for s in cfg.eval_seeds
                 ]
                 section[g][name][teacher] = summarise(logs)
@@ -281,14 +302,14 @@ def run_executed(
     from core.planner.abstract_env import AbstractEnv, AbstractEnvConfig, controller_by_name
     from core.planner.hierarchical import HierarchicalConfig, train_hierarchical
 
-    coach = variants().get(name)
+    coach = {**variants(), **UNTRAINED_VARIANTS}[name]
     controller, _ = controller_by_name("expert")
     aenv = AbstractEnv(controller, AbstractEnvConfig(rows=rows, cols=cols))
     hcfg = HierarchicalConfig(
         episodes=episodes,
-        coach=coach if coach is not None else CoachConfig(),
+        coach=coach,
         teacher=TEACHERS.get(teacher, teacher),
-        learn=coach is not None,
+        learn=name not in UNTRAINED_VARIANTS,
     )
     _, log = train_hierarchical(aenv, hcfg, np.random.default_rng([seed, 7]))
     out = RunLog(
@@ -356,7 +377,7 @@ def _plot(path: Path, grid: str, entries: dict[str, dict[str, Any]], x_max: floa
             e = by_teacher.get(teacher)
             if e is None:
                 continue
-            style = "--" if name in (UNTRAINED, "coach", "coach_alpha_1") else "-"
+            style = "--" if name in (*UNTRAINED_VARIANTS, "coach", "coach_alpha_1") else "-"
             ax.plot(e["mean_verdicts"], e["mean_coverage"], style, marker=".", label=name)
         ax.axhline(TARGET, color="grey", lw=0.8, ls=":")
         ax.axvline(WITHIN, color="grey", lw=0.8, ls=":")
@@ -395,7 +416,8 @@ def run(
         "episodes": cfg.episodes,
         "default_online_variant": DEFAULT_ONLINE_VARIANT,
         "variants": {
-            n: (None if n == UNTRAINED else _cfg_fields(variants()[n])) for n in cfg.variants
+            n: (None if n == UNTRAINED else _cfg_fields({**variants(), **UNTRAINED_VARIANTS}[n]))
+            for n in cfg.variants
         },
         "coach": _coach_section(cfg, rows_out),
     }
@@ -431,4 +453,5 @@ def _cfg_fields(c: CoachConfig) -> dict[str, Any]:
         "features": c.features,
         "replay": c.replay,
         "bound": c.bound,
+        "on_desk": c.on_desk,
     }

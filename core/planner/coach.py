@@ -59,6 +59,9 @@ class CoachConfig:
     """Recent non-zero verdicts re-applied after each new one (0: none, Eq 1 alone)."""
     bound: float | None = None
     """Clip θ (and w) to [-bound, bound] after each step (projected Eq 1); None: no bound."""
+    on_desk: bool = False
+    """π_abstract picks only goals on the desk (moves into a wall get probability 0);
+    needs `features`, which say where the walls are."""
 
     def __post_init__(self) -> None:
         if not self.alpha > 0:
@@ -73,11 +76,15 @@ class CoachConfig:
             raise ValueError(f"replay must be an int >= 0, got {self.replay!r}")
         if self.bound is not None and not self.bound > 0:
             raise ValueError(f"bound must be > 0 or None, got {self.bound}")
+        if self.on_desk and not self.features:
+            raise ValueError("on_desk needs features=True (they say which moves are walls)")
 
     def policy(self, n_states: int, rows: int, cols: int) -> SoftmaxPolicy:
         """A fresh (uniform) π_abstract of this parameterisation for an R x C grid."""
         feats = GridFeatures(rows, cols) if self.features else None
-        return SoftmaxPolicy(n_states, temperature=self.temperature, features=feats)
+        return SoftmaxPolicy(
+            n_states, temperature=self.temperature, features=feats, on_desk=self.on_desk
+        )
 
 
 COACH_VARIANTS: dict[str, CoachConfig] = {
@@ -88,20 +95,33 @@ COACH_VARIANTS: dict[str, CoachConfig] = {
     "logit_features_bounded": CoachConfig(
         alpha=1.0, natural=True, natural_clip=1.0, features=True, bound=5.0
     ),
+    "logit_features_bounded_on_desk": CoachConfig(
+        alpha=1.0, natural=True, natural_clip=1.0, features=True, bound=5.0, on_desk=True
+    ),
 }
 """Named COACH configurations. "coach" is the paper's (Eq 1, α = 0.3: `CoachConfig()`).
 "logit_features_bounded" is the natural step with its 1/π factor capped at 1, so each
 verdict moves the chosen move's logit by exactly α f (θ[s, a] and w · φ(s, a)), with the
 shared wiped/wall features and θ, w bounded to ±5: picked on the tuning seeds
-(docs/planner.md, "COACH from a person's budget")."""
+(docs/planner.md, "COACH from a person's budget"). "..._on_desk" is the same with goals
+on the desk only (`CoachConfig.on_desk`)."""
 
-DEFAULT_ONLINE_VARIANT = "logit_features_bounded"
+DEFAULT_ONLINE_VARIANT = "logit_features_bounded_on_desk"
 """The variant a server's study uses unless it names another (docs/planner.md)."""
 
 UNTRAINED_VARIANT = "untrained"
 """A study variant with COACH switched off: the uniform planner, the reference."""
+UNTRAINED_ON_DESK_VARIANT = "untrained_on_desk"
+"""COACH switched off, goals on the desk only: the uniform planner over the moves the
+default variant can make, the fair reference for it."""
 
-ONLINE_VARIANTS: tuple[str, ...] = (*COACH_VARIANTS, UNTRAINED_VARIANT)
+UNTRAINED_VARIANTS: dict[str, CoachConfig] = {
+    UNTRAINED_VARIANT: CoachConfig(),
+    UNTRAINED_ON_DESK_VARIANT: COACH_VARIANTS[DEFAULT_ONLINE_VARIANT],
+}
+"""Untrained references -> the configuration whose (never updated) policy they run."""
+
+ONLINE_VARIANTS: tuple[str, ...] = (*COACH_VARIANTS, *UNTRAINED_VARIANTS)
 """What a server's study may name as its COACH variant."""
 
 
@@ -113,6 +133,14 @@ def coach_variant(name: str) -> CoachConfig:
         raise ValueError(
             f"unknown COACH variant {name!r}; known: {sorted(COACH_VARIANTS)}"
         ) from None
+
+
+def online_variant(name: str) -> tuple[CoachConfig, bool]:
+    """The CoachConfig a study's variant runs and whether COACH updates it (False for the
+    untrained references); ValueError for an unknown name."""
+    if name in UNTRAINED_VARIANTS:
+        return UNTRAINED_VARIANTS[name], False
+    return coach_variant(name), True
 
 
 def coach_update(

@@ -5,6 +5,13 @@ shared by every cell: logits(s, a) = θ[s, a] + w · φ(s, a), where φ(s, a) sa
 the neighbour in direction a is already wiped or is a wall. Both facts are in the state
 already (the state index is cell and wiped-or-wall mask); the features only let one
 verdict on a revisit or a wall bump count in every cell instead of one state of 256.
+
+`on_desk=True` (with features) makes π_abstract pick only goals on the desk: a move into
+a wall gets probability 0. π_abstract chooses the next goal *cell* for π_actual, and
+beyond the desk's edge there is none; in a dead end (every neighbour wiped or a wall) a
+person's -1 falls on revisits and bumps alike, and without the mask nothing the
+feedback says makes the planner leave by a revisit rather than bump again
+(docs/planner.md, "Goals on the desk").
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from core.planner.grid import Move
 from core.types import FloatArray
@@ -84,6 +92,7 @@ class SoftmaxPolicy:
         theta: FloatArray | None = None,
         features: GridFeatures | None = None,
         w: FloatArray | None = None,
+        on_desk: bool = False,
     ) -> None:
         if n_states < 1 or n_actions < 2:
             raise ValueError(f"need n_states >= 1 and n_actions >= 2, got {n_states}, {n_actions}")
@@ -103,7 +112,15 @@ class SoftmaxPolicy:
             )
         if w is not None and features is None:
             raise ValueError("feature weights w need features")
+        if on_desk and features is None:
+            raise ValueError("on_desk needs the grid's features (which moves are walls)")
         self.features = features
+        self.on_desk = bool(on_desk)
+        self._off_desk: NDArray[np.bool_] | None = None
+        if on_desk and features is not None:
+            wall = features.table[:, :, 1] > 0
+            # A 1-cell desk has no move onto it: keep its moves rather than none at all.
+            self._off_desk = wall & ~wall.all(axis=1, keepdims=True)
         self.w: FloatArray = (
             np.zeros(N_FEATURES) if w is None else np.array(w, dtype=np.float64).reshape(-1)
         )
@@ -124,9 +141,13 @@ class SoftmaxPolicy:
         return self.theta.size + (self.w.size if self.features is not None else 0)
 
     def logits(self, s: int) -> FloatArray:
+        """θ[s] (+ φ(s, ·) @ w); -inf for the moves off the desk when `on_desk`."""
         if self.features is None:
             return self.theta[s]
-        return self.theta[s] + self.features.table[s] @ self.w
+        z = self.theta[s] + self.features.table[s] @ self.w
+        if self._off_desk is not None:
+            z = np.where(self._off_desk[s], -np.inf, z)
+        return z
 
     def probs(self, s: int) -> FloatArray:
         if self.features is None:
@@ -167,6 +188,7 @@ class SoftmaxPolicy:
             self.theta,
             self.features,
             self.w if self.features is not None else None,
+            self.on_desk,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -181,6 +203,8 @@ class SoftmaxPolicy:
         if self.features is not None:
             d["features"] = self.features.to_dict()
             d["w"] = self.w.tolist()
+        if self.on_desk:
+            d["on_desk"] = True
         return d
 
     @classmethod
@@ -192,4 +216,5 @@ class SoftmaxPolicy:
             theta=np.asarray(d["theta"], dtype=np.float64),
             features=GridFeatures.from_dict(d["features"]) if d.get("features") else None,
             w=np.asarray(d["w"], dtype=np.float64) if d.get("features") else None,
+            on_desk=bool(d.get("on_desk", False)),
         )

@@ -1,8 +1,8 @@
 """The COACH worker's logic: one COACH step per feedback answer, then plan the next step.
 
 The study's `coach_variant` picks the update (core.planner.coach.COACH_VARIANTS; by
-default core's DEFAULT_ONLINE_VARIANT, 'coach' is the paper's Eq 1, 'untrained' applies
-none) and π_abstract's parameterisation; `coach_alpha` (when set) and
+default core's DEFAULT_ONLINE_VARIANT, 'coach' is the paper's Eq 1, 'untrained' and
+'untrained_on_desk' apply none) and π_abstract's parameterisation; `coach_alpha` (when set) and
 `coach_trace_decay` override the variant's.
 
 Each update runs inside the job's transaction: the new ModelVersion (naming its
@@ -18,7 +18,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from core.planner.coach import UNTRAINED_VARIANT, CoachConfig, coach_step, coach_variant
+from core.planner.coach import CoachConfig, coach_step, online_variant
 from core.planner.grid import GridSpec, GridWorld
 from core.planner.policy import SoftmaxPolicy
 from server.models import Answer, Job, ModelVersion, Query, StudySession, utcnow
@@ -59,14 +59,13 @@ def _grid(session: StudySession) -> tuple[GridSpec, int]:
 def _coach_cfg(session: StudySession) -> CoachConfig:
     """The study's COACH: its variant, with the study's α (if set) and trace decay λ."""
     cfg = study_config(session.study)
-    name = "coach" if cfg.coach_variant == UNTRAINED_VARIANT else cfg.coach_variant
-    base = coach_variant(name)
+    base, _ = online_variant(cfg.coach_variant)
     alpha = base.alpha if cfg.coach_alpha is None else cfg.coach_alpha
     return replace(base, alpha=alpha, trace_decay=cfg.coach_trace_decay)
 
 
 def _learns(session: StudySession) -> bool:
-    return study_config(session.study).coach_variant != UNTRAINED_VARIANT
+    return online_variant(study_config(session.study).coach_variant)[1]
 
 
 def _plan(

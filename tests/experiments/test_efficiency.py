@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from coachlab.cli import main
-from core.planner.coach import DEFAULT_ONLINE_VARIANT
+from core.planner.coach import DEFAULT_ONLINE_VARIANT, UNTRAINED_ON_DESK_VARIANT
 
 
 def test_efficiency_quick_shows_the_claims_direction(tmp_path: Path) -> None:
@@ -16,25 +16,33 @@ def test_efficiency_quick_shows_the_claims_direction(tmp_path: Path) -> None:
     assert (tmp_path / "efficiency_4x4.png").stat().st_size > 0
     with open(tmp_path / "efficiency.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert {r["variant"] for r in rows} == {"untrained", "coach", DEFAULT_ONLINE_VARIANT}
+    assert {r["variant"] for r in rows} == {
+        "untrained",
+        UNTRAINED_ON_DESK_VARIANT,
+        "coach",
+        DEFAULT_ONLINE_VARIANT,
+    }
     assert not set(summary["eval_seeds"]) & set(summary["tuning_seeds"])
 
     grid = summary["coach"]["4x4"]
-    for variant in ("untrained", "coach", DEFAULT_ONLINE_VARIANT):
+    for variant in ("untrained", UNTRAINED_ON_DESK_VARIANT, "coach", DEFAULT_ONLINE_VARIANT):
         for teacher in ("perfect", "wrong_0.2"):
             e = grid[variant][teacher]
             assert len(e["mean_coverage"]) == summary["episodes"]
             assert "verdicts_to_0_9" in e
     best, untrained, coach = (grid[v] for v in (DEFAULT_ONLINE_VARIANT, "untrained", "coach"))
-    # The winner stays at >= 0.9 within 150 verdicts; the untrained planner never does.
+    on_desk = grid[UNTRAINED_ON_DESK_VARIANT]
+    # The winner stays at >= 0.9 within 150 verdicts; the untrained planner never does;
+    # it beats it, and the untrained planner that picks goals on the desk alone, by 0.1.
     for teacher in ("perfect", "wrong_0.2"):
         assert best[teacher]["verdicts_to_0_9"] is not None
         assert best[teacher]["verdicts_to_0_9"] <= 150
         assert best[teacher]["frac_first_0_9_within_150"] >= 0.9
-        gain = best[teacher]["mean_coverage_all"] - untrained[teacher]["mean_coverage_all"]
-        assert gain >= 0.1
+        for baseline in (untrained, on_desk):
+            gain = best[teacher]["mean_coverage_all"] - baseline[teacher]["mean_coverage_all"]
+            assert gain >= 0.1
+        assert best[teacher]["max_wall_run"] == 0  # goals on the desk: never a bump
     assert untrained["perfect"]["verdicts_to_0_9"] is None
     # The paper's COACH under the same budget and seeds is slower (or never stays at 0.9).
     plain = coach["perfect"]["verdicts_to_0_9"]
     assert plain is None or plain > best["perfect"]["verdicts_to_0_9"]
-    assert best["perfect"]["max_wall_run"] < 10

@@ -59,7 +59,7 @@ def test_features_say_which_neighbours_are_wiped_or_walls() -> None:
 
 
 def test_one_wall_verdict_counts_in_every_cell_with_features() -> None:
-    cfg = coach_variant(DEFAULT_ONLINE_VARIANT)
+    cfg = coach_variant("logit_features_bounded")  # walls allowed: on_desk would mask them
     world = GridWorld(GridSpec.for_desk(4, 4))
     policy = cfg.policy(world.n_states, 4, 4)
     s0 = world.reset()  # (0, 0): DOWN is a wall
@@ -100,3 +100,35 @@ def test_unknown_variant_and_features_without_grid_are_refused() -> None:
         CoachLearner.fresh(256, coach_variant(DEFAULT_ONLINE_VARIANT))
     with pytest.raises(ValueError, match="coach_step"):
         coach_update(np.zeros((2, 4)), np.zeros((2, 4)), 0, 0, 1, CoachConfig(features=True))
+
+
+def test_on_desk_gives_moves_into_a_wall_probability_zero() -> None:
+    cfg = coach_variant(DEFAULT_ONLINE_VARIANT)
+    assert cfg.on_desk
+    world = GridWorld(GridSpec.for_desk(4, 4))
+    policy = cfg.policy(world.n_states, 4, 4)
+    corner = world.reset()  # (0, 0): DOWN and RIGHT (c - 1 < 0) are walls, see above
+    walls = policy.features.table[corner, :, 1] > 0  # type: ignore[union-attr]
+    assert walls.sum() == 2
+    p = policy.probs(corner)
+    assert (p[walls] == 0).all() and p[~walls] == pytest.approx([0.5, 0.5])
+    assert not walls[policy.greedy(corner)]
+    # A +1 on a legal move and a -1 on the other keep the walls at zero, and the
+    # dict a server stores keeps the mask.
+    legal = np.flatnonzero(~walls)
+    policy, _ = coach_step(policy, np.zeros(policy.n_params), corner, int(legal[0]), 1, cfg)
+    policy, _ = coach_step(policy, np.zeros(policy.n_params), corner, int(legal[1]), -1, cfg)
+    back = SoftmaxPolicy.from_dict(policy.to_dict())
+    assert back.on_desk and (back.probs(corner)[walls] == 0).all()
+    np.testing.assert_allclose(back.probs(corner), policy.probs(corner))
+    rng = np.random.default_rng(0)
+    assert not any(walls[back.sample(corner, rng)] for _ in range(200))
+
+
+def test_on_desk_needs_features_and_a_one_cell_desk_keeps_its_moves() -> None:
+    with pytest.raises(ValueError, match="on_desk needs features"):
+        CoachConfig(on_desk=True)
+    with pytest.raises(ValueError, match="on_desk needs the grid"):
+        SoftmaxPolicy(4, on_desk=True)
+    one = SoftmaxPolicy(16, features=GridFeatures(1, 1), on_desk=True)
+    assert one.probs(0) == pytest.approx([0.25] * 4)  # every move bumps: none is masked
