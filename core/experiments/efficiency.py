@@ -372,20 +372,32 @@ def _plot(path: Path, grid: str, entries: dict[str, dict[str, Any]], x_max: floa
     teachers = sorted({t for v in entries.values() for t in v})
     fig, axes = plt.subplots(1, len(teachers), figsize=(6 * len(teachers), 4), sharey=True)
     axes = np.atleast_1d(axes)
+    # One colour per variant (the default cycle has ten, and repeats them past that), the
+    # default drawn thick and black so it stands out among a dozen lines.
+    colours = [plt.get_cmap("tab20")(k) for k in range(20)]
     for ax, teacher in zip(axes, teachers, strict=True):
-        for name, by_teacher in entries.items():
+        for i, (name, by_teacher) in enumerate(entries.items()):
             e = by_teacher.get(teacher)
             if e is None:
                 continue
             style = "--" if name in (*UNTRAINED_VARIANTS, "coach", "coach_alpha_1") else "-"
-            ax.plot(e["mean_verdicts"], e["mean_coverage"], style, marker=".", label=name)
+            default = name == DEFAULT_ONLINE_VARIANT
+            ax.plot(
+                e["mean_verdicts"],
+                e["mean_coverage"],
+                style,
+                marker=".",
+                color="black" if default else colours[(2 * i) % 20 + (i // 10) % 2],
+                lw=2.6 if default else 1.2,
+                label=f"{name} (default)" if default else name,
+            )
         ax.axhline(TARGET, color="grey", lw=0.8, ls=":")
         ax.axvline(WITHIN, color="grey", lw=0.8, ls=":")
         ax.set_xlim(0, x_max)
         ax.set_title(f"{grid}, teacher {teacher}")
         ax.set_xlabel("non-zero verdicts (cumulative, seed mean)")
     axes[0].set_ylabel("coverage of the episode (seed mean)")
-    axes[-1].legend(fontsize=7, loc="lower right")
+    axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
