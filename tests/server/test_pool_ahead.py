@@ -103,7 +103,12 @@ def test_the_feedback_branch_rendered_first_is_the_one_a_judging_participant_nee
     workers: Workers,
     factory: sessionmaker[Session],
 ) -> None:
-    body = feedback_study(budget=8, episode_steps=8, seed=11, coach_alpha=20.0)
+    # All four moves (not the on-desk default): on a 2 x 2 desk two moves remain and
+    # the answer rarely changes which one comes next, leaving too few steps with a
+    # choice of branch for this test to mean anything.
+    body = feedback_study(
+        budget=8, episode_steps=8, seed=11, coach_alpha=20.0, coach_variant="logit_features_bounded"
+    )
     study = client.post("/api/v1/studies", json=body, headers=researcher).json()
     teacher = make_feedback_teacher("perfect")
     rng = np.random.default_rng(0)
