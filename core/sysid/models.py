@@ -7,7 +7,7 @@ normalisation as buffers, so a checkpoint alone reproduces the estimates.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -20,6 +20,14 @@ HIDDEN: tuple[int, ...] = (256, 128, 64, 32)
 """Hidden widths of the paper's SI and OSI networks (§5.3)."""
 
 _STD_FLOOR = 1e-6
+
+Pooling = Literal["mean", "log_linear"]
+"""How one belief is read from many slices' distributions. 'mean': their average (what
+Eq 2/3 and the query rules work on). 'log_linear': their normalised geometric mean,
+softmax(mean_i log D_i), each slice's evidence multiplied in, tempered by the number of
+slices (they come from one episode, so they are not independent). A read-out only: no
+training or query choice uses it (docs/learning.md, "Reading one belief from many
+slices")."""
 
 
 def mlp_trunk(input_dim: int, hidden: Sequence[int] = HIDDEN) -> nn.Sequential:
@@ -116,29 +124,40 @@ class SIModel(_SliceModel):
         """Distribution over Φ per slice, (B, K), rows summing to 1."""
         return torch.softmax(self.logits(x), dim=-1)
 
-    def session_distribution(self, x: ArrayLike | torch.Tensor) -> torch.Tensor:
-        """Average of the per-slice distributions, (1, K): one belief from many slices."""
+    def session_distribution(
+        self, x: ArrayLike | torch.Tensor, pooling: Pooling = "mean"
+    ) -> torch.Tensor:
+        """One belief (1, K) from many slices (B, ...): by default the average of the
+        per-slice distributions; `pooling="log_linear"`: their normalised geometric mean."""
+        if pooling == "log_linear":
+            log_d = torch.log_softmax(self.logits(x), dim=-1).mean(dim=0, keepdim=True)
+            return torch.softmax(log_d, dim=-1)
+        if pooling != "mean":
+            raise ValueError(f"pooling must be 'mean' or 'log_linear', got {pooling!r}")
         return self.forward(x).mean(dim=0, keepdim=True)
 
-    def estimate(self, x: ArrayLike | torch.Tensor, candidates: CandidateSet) -> float:
-        """Point estimate of φ: the mean over Φ of the slice-averaged distribution."""
+    def _read(
+        self, x: ArrayLike | torch.Tensor, candidates: CandidateSet, pooling: Pooling
+    ) -> np.ndarray:
         if len(candidates) != self.num_candidates:
             raise ValueError(
                 f"model predicts over {self.num_candidates} candidates, got {candidates!r}"
             )
         with torch.no_grad():
-            dist = self.session_distribution(x)[0]
-        return candidates.mean(dist.double().numpy())
+            out: np.ndarray = self.session_distribution(x, pooling)[0].double().numpy()
+        return out
 
-    def mode(self, x: ArrayLike | torch.Tensor, candidates: CandidateSet) -> float:
-        """The most probable candidate of the slice-averaged distribution."""
-        if len(candidates) != self.num_candidates:
-            raise ValueError(
-                f"model predicts over {self.num_candidates} candidates, got {candidates!r}"
-            )
-        with torch.no_grad():
-            dist = self.session_distribution(x)[0]
-        return float(candidates.values[int(torch.argmax(dist))])
+    def estimate(
+        self, x: ArrayLike | torch.Tensor, candidates: CandidateSet, pooling: Pooling = "mean"
+    ) -> float:
+        """Point estimate of φ: the mean over Φ of the session distribution."""
+        return candidates.mean(self._read(x, candidates, pooling))
+
+    def mode(
+        self, x: ArrayLike | torch.Tensor, candidates: CandidateSet, pooling: Pooling = "mean"
+    ) -> float:
+        """The most probable candidate of the session distribution."""
+        return float(candidates.values[int(np.argmax(self._read(x, candidates, pooling)))])
 
     def config(self) -> dict[str, Any]:
         return {**super().config(), "num_candidates": self.num_candidates}

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from core.sysid.models import HIDDEN, OSIModel, SIModel, mlp_trunk
-from core.tasks.candidates import cube_masses, desk_heights
+from core.tasks.candidates import CandidateSet, cube_masses, desk_heights
 
 
 def test_trunk_has_the_paper_widths_and_tanh() -> None:
@@ -60,3 +60,42 @@ def test_checkpoint_round_trip_reproduces_outputs(cls: type[SIModel] | type[OSIM
 def test_checkpoint_kind_is_checked() -> None:
     with pytest.raises(ValueError, match="'osi', expected 'si'"):
         SIModel.from_checkpoint(OSIModel(3).to_checkpoint())
+
+
+def test_log_linear_pooling_is_the_normalised_geometric_mean_of_the_slices() -> None:
+    torch.manual_seed(0)
+    model = SIModel(3, 4)
+    x = torch.randn(6, 3)
+    d = model(x).double()
+    geo = torch.exp(torch.log(d).mean(dim=0))
+    pooled = model.session_distribution(x, "log_linear")[0].double()
+    assert torch.allclose(pooled, geo / geo.sum(), atol=1e-6)
+    assert torch.allclose(model.session_distribution(x)[0].double(), d.mean(dim=0), atol=1e-6)
+    # One slice: both pools are that slice's distribution.
+    one = x[:1]
+    assert torch.allclose(model.session_distribution(one, "log_linear"), model(one), atol=1e-6)
+
+
+def test_log_linear_pooling_lets_agreeing_slices_outvote_one_outlier() -> None:
+    """Nine slices that put 0.6 on candidate 0 and one that puts 0.97 on candidate 2: the
+    average gives the outlier's candidate more mass than the geometric mean does."""
+    model = SIModel(1, 3)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.zero_()
+    typical = np.log([0.6, 0.3, 0.1])
+    outlier = np.log([0.01, 0.02, 0.97])
+    logits = torch.tensor(np.stack([typical] * 9 + [outlier]), dtype=torch.float32)
+    model.logits = lambda x: logits  # type: ignore[method-assign]
+    c = CandidateSet(np.array([0.1, 0.5, 0.9]), "cube mass", "kg")
+    x = np.zeros((10, 1))
+    mean_pool = model.session_distribution(x)[0]
+    geo_pool = model.session_distribution(x, "log_linear")[0]
+    assert float(geo_pool[2]) < float(mean_pool[2])
+    assert model.mode(x, c, "log_linear") == 0.1
+    assert model.estimate(x, c, "log_linear") < model.estimate(x, c)
+
+
+def test_unknown_pooling_is_a_clear_error() -> None:
+    with pytest.raises(ValueError, match="pooling must be"):
+        SIModel(2, 3).session_distribution(np.zeros((2, 2)), "median")  # type: ignore[arg-type]
