@@ -15,38 +15,26 @@ experiment's `answers_to_floor`). Needs the pretrained checkpoints.
 from __future__ import annotations
 
 import argparse
-import copy
 from typing import get_args
 
 import numpy as np
 
 from core.experiments.efficiency_sysid import TOLERANCE, first_within
-from core.experiments.fig5 import prepare_worlds
+from core.experiments.fig5 import prepare_worlds, run_sessions
 from core.humans.preference import ClosestCandidateTeacher
 from core.sysid.config import FinetuneConfig, Sampling
-from core.sysid.finetune import PreferenceSession
 from core.sysid.models import Pooling
 
 
 def heldout_errors(
     task: str, seed: int, sessions: int, answers: int, sampling: Sampling, wrong: float
 ) -> tuple[dict[Pooling, np.ndarray], float]:
-    """{pooling: (sessions, answers + 1) held-out errors} and the mean floor."""
+    """{pooling: (sessions, answers + 1) held-out errors} and the mean floor. Each pooling
+    replays the same sessions (same seeds, same answers): only the read-out differs."""
     w = prepare_worlds(task, False, seed, sessions)
-    c = w.models.candidates
-    poolings: tuple[Pooling, ...] = get_args(Pooling)
-    errs = {p: np.zeros((sessions, answers + 1)) for p in poolings}
     cfg = FinetuneConfig(sampling=sampling)
-    for j, world in enumerate(w.worlds):
-        session = PreferenceSession(
-            copy.deepcopy(w.models.si), c, w.env, w.models.controller, world.phi, world.slices, cfg
-        )
-        rng = np.random.default_rng(world.session_seed)
-        for k in range(answers + 1):
-            if k:
-                session.step(ClosestCandidateTeacher(wrong), rng)
-            for p in poolings:
-                errs[p][j, k] = abs(session.model.estimate(world.heldout, c, p) - world.phi)
+    teacher = ClosestCandidateTeacher(wrong)
+    errs = {p: run_sessions(w, teacher, answers, cfg, p)["heldout"] for p in get_args(Pooling)}
     w.env.close()
     return errs, float(w.setup["floor"])
 

@@ -45,6 +45,7 @@ from core.humans.pixel import PixelTeacher
 from core.humans.preference import ClosestCandidateTeacher, ScriptedPreferenceTeacher
 from core.pretrain_cli import nearest_candidate_error
 from core.sysid.finetune import FinetuneConfig, PreferenceSession
+from core.sysid.models import Pooling
 from core.tasks import make_env
 from core.types import check_task
 
@@ -93,10 +94,15 @@ def prepare_worlds(task: str, quick: bool, seed: int, sessions: int) -> Worlds:
 
 
 def run_sessions(
-    w: Worlds, teacher: PreferenceTeacher, steps: int, cfg: FinetuneConfig
+    w: Worlds,
+    teacher: PreferenceTeacher,
+    steps: int,
+    cfg: FinetuneConfig,
+    pooling: Pooling = "mean",
 ) -> dict[str, np.ndarray]:
     """{"heldout"|"own"|"mode": (sessions, steps + 1) errors} of Alg 2 from the pretrained
-    SI in every world (step 0 = pretrained), each session from its own seed."""
+    SI in every world (step 0 = pretrained), each session from its own seed; SI's belief
+    read with `pooling` (the update does not depend on it)."""
     c = w.models.candidates
     sessions = len(w.worlds)
     errs = {k: np.zeros((sessions, steps + 1)) for k in ("heldout", "own", "mode")}
@@ -108,7 +114,7 @@ def run_sessions(
         for k in range(steps + 1):
             if k:
                 session.step(teacher, srng)
-            sc = score(session.model, c, world)
+            sc = score(session.model, c, world, pooling)
             errs["heldout"][j, k], errs["own"][j, k], errs["mode"][j, k] = (
                 sc.heldout,
                 sc.own,
