@@ -77,7 +77,11 @@ def test_preference_timeline_lists_clips_answers_and_estimates(
 def test_feedback_timeline_shows_the_coverage_after_each_step(
     client: TestClient, researcher: dict[str, str], workers: Workers
 ) -> None:
-    study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()
+    # A 3 x 3 desk: three steps cannot wipe it all, so the episode is still under way
+    # after the last one (on 2 x 2 the on-desk planner can finish it in three steps, and
+    # a finished episode has no coverage "under way").
+    body = feedback_study(grid_rows=3, grid_cols=3, episode_steps=8)
+    study = client.post("/api/v1/studies", json=body, headers=researcher).json()
     me = join(client, study["id"])
     verdicts = [1, -1, 0]
     for v in verdicts:
@@ -88,9 +92,9 @@ def test_feedback_timeline_shows_the_coverage_after_each_step(
     t = client.get(f"/api/v1/sessions/{sid}/timeline", headers=researcher).json()
     assert [e["answer"]["feedback"] for e in t["entries"]] == verdicts
     coverage = [e["after"]["coverage"] for e in t["entries"]]
-    # One episode (4 steps of a 2x2 grid): wiped cells stay wiped, and the last step's
-    # coverage is the one the session reports for its episode under way.
-    assert coverage == sorted(coverage) and all(0.25 <= c <= 1.0 for c in coverage)
+    # Wiped cells stay wiped, and the last step's coverage is the one the session
+    # reports for its episode under way.
+    assert coverage == sorted(coverage) and all(1 / 9 <= c <= 4 / 9 for c in coverage)
     info = client.get(f"/api/v1/sessions/{sid}", headers=researcher).json()
     assert coverage[-1] == info["metrics"]["current_episode_coverage"]
     assert all(e["after"]["estimate"] is None for e in t["entries"])
