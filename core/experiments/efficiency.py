@@ -41,9 +41,11 @@ from core.planner.coach import (
     COACH_VARIANTS,
     DEFAULT_ONLINE_VARIANT,
     UNTRAINED_ON_DESK_VARIANT,
+    UNTRAINED_VARIANT,
     UNTRAINED_VARIANTS,
     CoachConfig,
     CoachLearner,
+    online_variant,
 )
 from core.planner.grid import GridSpec, GridWorld, Move
 
@@ -54,7 +56,7 @@ WITHIN = 150
 TEACHERS: dict[str, str] = {"perfect": "perfect", "wrong_0.2": "mistake:0.2"}
 """Summary key -> feedback teacher spec (`core.humans.make_feedback_teacher`)."""
 
-UNTRAINED = "untrained"
+UNTRAINED = UNTRAINED_VARIANT
 UNTRAINED_ON_DESK = UNTRAINED_ON_DESK_VARIANT
 
 
@@ -77,7 +79,8 @@ class EfficiencyConfig:
         "logit_features_bounded_trace",
         "logit_features_bounded_on_desk",
     )
-    """Names in `variants()` or `UNTRAINED_VARIANTS` (the same loop, COACH off)."""
+    """Names `variant` knows: `variants()` and the untrained references (the same loop,
+    COACH off)."""
     teachers: tuple[str, ...] = ("perfect", "wrong_0.2")
     episodes: int = 12
     """Episodes per seed (each up to 3·R·C planner steps)."""
@@ -118,6 +121,13 @@ def variants() -> dict[str, CoachConfig]:
     return out
 
 
+def variant(name: str) -> tuple[CoachConfig, bool]:
+    """The CoachConfig a compared name runs and whether COACH updates it: this figure's
+    `variants()`, else core's `online_variant` (the untrained references)."""
+    compared = variants()
+    return (compared[name], True) if name in compared else online_variant(name)
+
+
 @dataclass
 class RunLog:
     """One seed's episodes."""
@@ -138,21 +148,19 @@ class RunLog:
 def run_grid(
     rows: int,
     cols: int,
-    cfg: CoachConfig | None,
+    cfg: CoachConfig,
     teacher: str,
     seed: int,
     episodes: int,
     learn: bool = True,
 ) -> RunLog:
-    """COACH (cfg; None: CoachConfig()) on the R x C grid world with one verdict per step;
-    `learn=False` (or cfg None) runs cfg's policy untrained."""
+    """COACH (cfg) on the R x C grid world with one verdict per step; `learn=False` runs
+    cfg's policy untrained."""
     spec = GridSpec.for_desk(rows, cols)
     world = GridWorld(spec)
     rng = np.random.default_rng([seed, rows, cols])
     fb = make_feedback_teacher(TEACHERS.get(teacher, teacher))
-    learn = learn and cfg is not None
-    coach = CoachConfig() if cfg is None else cfg
-    learner = CoachLearner(coach.policy(world.n_states, rows, cols), coach)
+    learner = CoachLearner(cfg.policy(world.n_states, rows, cols), cfg)
     log = RunLog()
     for _ in range(episodes):
         state = world.reset()
@@ -270,7 +278,6 @@ def grid_key(rows: int, cols: int) -> str:
 def _coach_section(
     cfg: EfficiencyConfig, rows_out: list[dict[str, Any]]
 ) -> dict[str, dict[str, dict[str, Any]]]:
-    table = {**variants(), **UNTRAINED_VARIANTS}
     section: dict[str, dict[str, dict[str, Any]]] = {}
     for rows, cols in cfg.grids:
         g = grid_key(rows, cols)
@@ -278,16 +285,9 @@ def _coach_section(
         for name in cfg.variants:
             section[g][name] = {}
             for teacher in cfg.teachers:
+                coach, learn = variant(name)
                 logs = [
-                    run_grid(
-                        rows,
-                        cols,
-                        table[name],
-                        teacher,
-                        s,
-                        cfg.episodes,
-                        name not in UNTRAINED_VARIANTS,
-                    )
+                    run_grid(rows, cols, coach, teacher, s, cfg.episodes, learn)
                     for s in cfg.eval_seeds
                 ]
                 section[g][name][teacher] = summarise(logs)
@@ -302,14 +302,14 @@ def run_executed(
     from core.planner.abstract_env import AbstractEnv, AbstractEnvConfig, controller_by_name
     from core.planner.hierarchical import HierarchicalConfig, train_hierarchical
 
-    coach = {**variants(), **UNTRAINED_VARIANTS}[name]
+    coach, learn = variant(name)
     controller, _ = controller_by_name("expert")
     aenv = AbstractEnv(controller, AbstractEnvConfig(rows=rows, cols=cols))
     hcfg = HierarchicalConfig(
         episodes=episodes,
         coach=coach,
         teacher=TEACHERS.get(teacher, teacher),
-        learn=name not in UNTRAINED_VARIANTS,
+        learn=learn,
     )
     _, log = train_hierarchical(aenv, hcfg, np.random.default_rng([seed, 7]))
     out = RunLog(
@@ -428,8 +428,7 @@ def run(
         "episodes": cfg.episodes,
         "default_online_variant": DEFAULT_ONLINE_VARIANT,
         "variants": {
-            n: (None if n == UNTRAINED else _cfg_fields({**variants(), **UNTRAINED_VARIANTS}[n]))
-            for n in cfg.variants
+            n: (None if n == UNTRAINED else _cfg_fields(variant(n)[0])) for n in cfg.variants
         },
         "coach": _coach_section(cfg, rows_out),
     }

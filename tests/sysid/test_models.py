@@ -79,10 +79,7 @@ def test_log_linear_pooling_is_the_normalised_geometric_mean_of_the_slices() -> 
 def test_log_linear_pooling_lets_agreeing_slices_outvote_one_outlier() -> None:
     """Nine slices that put 0.6 on candidate 0 and one that puts 0.97 on candidate 2: the
     average gives the outlier's candidate more mass than the geometric mean does."""
-    model = SIModel(1, 3)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.zero_()
+    model = SIModel(1, 3)  # its logits are replaced by the slices' below
     typical = np.log([0.6, 0.3, 0.1])
     outlier = np.log([0.01, 0.02, 0.97])
     logits = torch.tensor(np.stack([typical] * 9 + [outlier]), dtype=torch.float32)
