@@ -173,7 +173,9 @@ class CoachParams(Stored):
 
 class SIParams(Stored):
     belief: list[float]
-    """The model's distribution over Φ on the session's own slices."""
+    """The model's distribution over Φ on the session's own slices, averaged over them:
+    what the next query is chosen from (the version's estimate is the read-out,
+    `core.sysid.models.READOUT`)."""
     origin: str | None = None
     """First version only: where the weights came from."""
     updated: bool | None = None

@@ -45,7 +45,7 @@ from core.humans.pixel import PixelTeacher
 from core.humans.preference import ClosestCandidateTeacher, ScriptedPreferenceTeacher
 from core.pretrain_cli import nearest_candidate_error
 from core.sysid.finetune import FinetuneConfig, PreferenceSession
-from core.sysid.models import Pooling
+from core.sysid.models import READOUT, Pooling
 from core.tasks import make_env
 from core.types import check_task
 
@@ -98,7 +98,7 @@ def run_sessions(
     teacher: PreferenceTeacher,
     steps: int,
     cfg: FinetuneConfig,
-    pooling: Pooling = "mean",
+    pooling: Pooling = READOUT,
 ) -> dict[str, np.ndarray]:
     """{"heldout"|"own"|"mode": (sessions, steps + 1) errors} of Alg 2 from the pretrained
     SI in every world (step 0 = pretrained), each session from its own seed; SI's belief

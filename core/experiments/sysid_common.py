@@ -22,7 +22,7 @@ from core.policy.controller import ExpertController, LowLevelController
 from core.policy.learned import load_controller
 from core.pretrain_cli import prior_phi
 from core.sysid.checkpoints import load_osi, load_si
-from core.sysid.models import OSIModel, Pooling, SIModel
+from core.sysid.models import READOUT, OSIModel, Pooling, SIModel
 from core.sysid.slices import candidate_targets, collect_si_dataset, rollout_slices, slice_dim
 from core.sysid.training import PretrainConfig, pretrain_osi, pretrain_si
 from core.tasks import candidates_for
@@ -116,7 +116,9 @@ class Scores:
     """Mode of the distribution, on the held-out rollouts."""
 
 
-def score(si: SIModel, c: CandidateSet, world: SessionWorld, pooling: Pooling = "mean") -> Scores:
+def score(
+    si: SIModel, c: CandidateSet, world: SessionWorld, pooling: Pooling = READOUT
+) -> Scores:
     """`pooling`: how one belief is read from the slices (`core.sysid.models.Pooling`)."""
     return Scores(
         abs(si.estimate(world.slices, c, pooling) - world.phi),

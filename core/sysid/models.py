@@ -25,9 +25,21 @@ Pooling = Literal["mean", "log_linear"]
 """How one belief is read from many slices' distributions. 'mean': their average (what
 Eq 2/3 and the query rules work on). 'log_linear': their normalised geometric mean,
 softmax(mean_i log D_i), each slice's evidence multiplied in, tempered by the number of
-slices (they come from one episode, so they are not independent). A read-out only: no
-training or query choice uses it (docs/learning.md, "Reading one belief from many
-slices")."""
+slices (they come from one episode, so they are not independent)."""
+
+READOUT: Pooling = "log_linear"
+"""How SI's estimate and mode are read (every figure, the server, the dashboard). A
+read-out only: the update (Eq 2/3) and the query rules keep the mean pool, so switching
+it changes what is reported, not what is learnt or asked (docs/learning.md, "Reading one
+belief from many slices")."""
+
+OSIPooling = Literal["mean", "median"]
+"""How OSI's per-slice regressions become one estimate: their mean or their median."""
+
+OSI_READOUT: OSIPooling = "median"
+"""OSI's read-out, the more robust pool, so the baseline is read no worse than SI:
+chosen on tuning seed 1 (Fig 4b's protocol, 24 worlds a task, held-out rollouts: desk
+height 5.3 mm by the median vs 6.4 by the mean, cube mass 0.067 vs 0.100 kg)."""
 
 
 def mlp_trunk(input_dim: int, hidden: Sequence[int] = HIDDEN) -> nn.Sequential:
@@ -128,7 +140,8 @@ class SIModel(_SliceModel):
         self, x: ArrayLike | torch.Tensor, pooling: Pooling = "mean"
     ) -> torch.Tensor:
         """One belief (1, K) from many slices (B, ...): by default the average of the
-        per-slice distributions; `pooling="log_linear"`: their normalised geometric mean."""
+        per-slice distributions (what Eq 2/3 and the query rules use);
+        `pooling="log_linear"`: their normalised geometric mean (the read-out, `READOUT`)."""
         if pooling == "log_linear":
             log_d = torch.log_softmax(self.logits(x), dim=-1).mean(dim=0, keepdim=True)
             return torch.softmax(log_d, dim=-1)
@@ -148,15 +161,15 @@ class SIModel(_SliceModel):
         return out
 
     def estimate(
-        self, x: ArrayLike | torch.Tensor, candidates: CandidateSet, pooling: Pooling = "mean"
+        self, x: ArrayLike | torch.Tensor, candidates: CandidateSet, pooling: Pooling = READOUT
     ) -> float:
-        """Point estimate of φ: the mean over Φ of the session distribution."""
+        """Point estimate of φ: the mean over Φ of the belief read with `pooling`."""
         return candidates.mean(self._read(x, candidates, pooling))
 
     def mode(
-        self, x: ArrayLike | torch.Tensor, candidates: CandidateSet, pooling: Pooling = "mean"
+        self, x: ArrayLike | torch.Tensor, candidates: CandidateSet, pooling: Pooling = READOUT
     ) -> float:
-        """The most probable candidate of the session distribution."""
+        """The most probable candidate of the belief read with `pooling`."""
         return float(candidates.values[int(np.argmax(self._read(x, candidates, pooling)))])
 
     def config(self) -> dict[str, Any]:
@@ -203,10 +216,15 @@ class OSIModel(_SliceModel):
         self.phi_mean.copy_(mean[0])
         self.phi_std.copy_(std[0])
 
-    def estimate(self, x: ArrayLike | torch.Tensor) -> float:
-        """Point estimate of φ: the prediction averaged over a batch of slices."""
+    def estimate(self, x: ArrayLike | torch.Tensor, pooling: OSIPooling = OSI_READOUT) -> float:
+        """Point estimate of φ: the per-slice predictions pooled by `pooling`."""
         with torch.no_grad():
-            return float(self.forward(x).mean())
+            phi = self.forward(x)
+        if pooling == "median":
+            return float(phi.median())
+        if pooling != "mean":
+            raise ValueError(f"OSI pooling must be 'mean' or 'median', got {pooling!r}")
+        return float(phi.mean())
 
     @classmethod
     def from_checkpoint(cls, ckpt: dict[str, Any]) -> OSIModel:

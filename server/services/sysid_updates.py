@@ -117,12 +117,13 @@ def session_candidates(session: StudySession) -> CandidateSet:
 
 
 def _estimate(model: SIModel, session: StudySession) -> tuple[float, list[float]]:
+    """SI's estimate on the session's probe slices (the read-out, as every figure reads
+    it) and the belief the next query is chosen from (the mean pool, as in Alg 2)."""
     assert session.probe_slices is not None
     probe = npy_load(session.probe_slices)
-    cands = session_candidates(session)
     with torch.no_grad():
         belief = model.session_distribution(probe)[0].double().numpy()
-    return cands.mean(belief), belief.tolist()
+    return model.estimate(probe, session_candidates(session)), belief.tolist()
 
 
 def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -> Query | None:

@@ -90,7 +90,20 @@ def test_log_linear_pooling_lets_agreeing_slices_outvote_one_outlier() -> None:
     geo_pool = model.session_distribution(x, "log_linear")[0]
     assert float(geo_pool[2]) < float(mean_pool[2])
     assert model.mode(x, c, "log_linear") == 0.1
-    assert model.estimate(x, c, "log_linear") < model.estimate(x, c)
+    assert model.estimate(x, c, "log_linear") < model.estimate(x, c, "mean")
+    # The read-out every figure and the server use is the log-linear pool.
+    assert model.estimate(x, c) == model.estimate(x, c, "log_linear")
+
+
+def test_osi_median_read_out_ignores_one_outlying_slice() -> None:
+    model = OSIModel(1)
+    per_slice = torch.tensor([0.3] * 9 + [5.0])
+    model.forward = lambda x: per_slice  # type: ignore[method-assign]
+    x = np.zeros((10, 1))
+    assert model.estimate(x) == pytest.approx(0.3)
+    assert model.estimate(x, "mean") == pytest.approx(0.77)
+    with pytest.raises(ValueError, match="OSI pooling must be"):
+        model.estimate(x, "mode")  # type: ignore[arg-type]
 
 
 def test_unknown_pooling_is_a_clear_error() -> None:

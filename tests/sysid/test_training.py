@@ -43,7 +43,9 @@ def test_osi_pretraining_beats_guessing_the_middle(synthetic_slices: Data) -> No
     assert losses[-1] < losses[0]
     errors = np.abs(model(x[600:]).detach().numpy() - phi[600:])
     assert errors.mean() < 0.5 * middle_guess_error(phi[600:])
-    assert model.estimate(x[600:]) == pytest.approx(float(model(x[600:]).detach().mean()))
+    per_slice = model(x[600:]).detach()
+    assert model.estimate(x[600:], "mean") == pytest.approx(float(per_slice.mean()))
+    assert model.estimate(x[600:]) == pytest.approx(float(per_slice.median()))  # OSI_READOUT
 
 
 def test_pretraining_is_reproducible_from_the_rng(synthetic_slices: Data) -> None:
