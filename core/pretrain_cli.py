@@ -31,7 +31,7 @@ from core.policy.learned import (
     models_dir,
 )
 from core.sysid.checkpoints import save_model
-from core.sysid.models import OSIModel, SIModel
+from core.sysid.models import OSI_READOUT, READOUT, OSIModel, SIModel
 from core.sysid.slices import candidate_targets, collect_si_dataset, rollout_slices, slice_dim
 from core.sysid.training import PretrainConfig, pretrain_osi, pretrain_si
 from core.tasks import candidates_for, make_env
@@ -105,7 +105,7 @@ def sysid_heldout_errors(
     osi: OSIModel,
     per_candidate: int,
     seed: int,
-) -> dict[str, float]:
+) -> dict[str, float | str]:
     """MAE of SI (mean and mode of its distribution), OSI, the prior (the mean of Φ) and
     the nearest-candidate floor on held-out sessions with φ drawn from Φ's continuous
     range (per_candidate · |Φ| sessions, the controller believing the prior)."""
@@ -127,6 +127,8 @@ def sysid_heldout_errors(
         "si_mode_mae": float(np.mean(mode_err)),
         "osi_mae": float(np.mean(osi_err)),
         "prior_mae": float(np.mean(prior_err)),
+        "si_pooling": READOUT,
+        "osi_pooling": OSI_READOUT,
         "floor_mae": float(np.mean(floor)),
         "sessions": len(si_err),
     }

@@ -8,7 +8,9 @@ preferences); SI is fine-tuned for `steps` preference steps with the soft loss (
 or the standard CE ablation, each from the same pretrained weights, with the same
 teacher, candidate draws and learning rate. Every method is then scored on the held-out
 rollouts (the headline) and on the own slices; OSI gets the same data, trained on the
-same continuous φ. `floor` is the nearest candidate's error, the best a single
+same continuous φ, and is read by the median of its slices' predictions (`OSI_READOUT`,
+its better pool on the tuning seed; the mean pool's figure is kept beside it), SI by
+the log-linear pool (`READOUT`). `floor` is the nearest candidate's error, the best a single
 candidate can do. The default teacher is the paper's faked human ("perfect": the
 candidate closest to the truth).
 """
@@ -34,6 +36,7 @@ from core.experiments.sysid_common import (
 )
 from core.pretrain_cli import nearest_candidate_error
 from core.sysid.finetune import FinetuneConfig, PreferenceSession
+from core.sysid.models import OSI_READOUT, READOUT
 from core.tasks import make_env
 
 DEFAULT_TEACHER = "perfect"
@@ -56,6 +59,7 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
     errors: dict[str, dict[str, list[list[float]]]] = {k: {f: [] for f in fields} for k in METHODS}
     rows: list[list[Any]] = []
     session_seeds: list[int] = []
+    osi_mean_pool: list[float] = []  # OSI read by the mean of its slices, for reference
     for phi in truths:
         per: dict[str, dict[str, list[float]]] = {k: {f: [] for f in fields} for k in METHODS}
         for j in range(sessions):
@@ -65,6 +69,7 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
             osi_held = abs(models.osi.estimate(world.heldout) - phi)
             for f, v in zip(fields, (osi_held, osi_own, osi_held), strict=True):
                 per["osi"][f].append(v)
+            osi_mean_pool.append(abs(models.osi.estimate(world.heldout, "mean") - phi))
             for key, loss in (("ours", "soft"), ("ours_ce", "ce")):
                 cfg = FinetuneConfig(loss=loss, sampling="belief")  # type: ignore[arg-type]
                 session = PreferenceSession(
@@ -96,7 +101,11 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
             "own_abs_error": np.array(errors[k]["own"]).mean(axis=1).round(6).tolist(),
             "own_mean_abs_error": round(float(np.mean(errors[k]["own"])), 6),
         }
-        if k != "osi":
+        if k == "osi":
+            summary[k]["pooling"] = OSI_READOUT
+            summary[k]["mean_pool_mean_abs_error"] = round(float(np.mean(osi_mean_pool)), 6)
+        else:
+            summary[k]["pooling"] = READOUT
             mode = np.array(errors[k]["heldout_mode"])
             summary[k]["mode_abs_error"] = mode.mean(axis=1).round(6).tolist()
             summary[k]["mode_mean_abs_error"] = round(float(mode.mean()), 6)
