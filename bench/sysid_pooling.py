@@ -1,8 +1,9 @@
 """How SI's belief is read from a session's many slices: the average of the per-slice
 distributions (`pooling="mean"`, what the figures reported until this bench) against
-their normalised geometric mean (`"log_linear"`, the read-out now, `READOUT`), scored on held-out rollouts of Fig 5's worlds (truths
-from Φ's range) while Alg 2 runs unchanged (Eq 2 over the shown candidates, the
-update and the query rule work on the mean pool; only the read-out differs).
+their normalised geometric mean (`"log_linear"`, the read-out since, `READOUT`),
+scored on held-out rollouts of Fig 5's worlds (truths from Φ's range) while Alg 2
+runs unchanged (Eq 2 over the shown candidates; the update and the query rule work on
+the mean pool; only the read-out differs).
 
     python -m bench.sysid_pooling [--task push] [--seed 1] [--sessions 20] [--answers 30]
         [--sampling infogain] [--wrong 0.0]

@@ -116,9 +116,7 @@ class Scores:
     """Mode of the distribution, on the held-out rollouts."""
 
 
-def score(
-    si: SIModel, c: CandidateSet, world: SessionWorld, pooling: Pooling = READOUT
-) -> Scores:
+def score(si: SIModel, c: CandidateSet, world: SessionWorld, pooling: Pooling = READOUT) -> Scores:
     """`pooling`: how one belief is read from the slices (`core.sysid.models.Pooling`)."""
     return Scores(
         abs(si.estimate(world.slices, c, pooling) - world.phi),
