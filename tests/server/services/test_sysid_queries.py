@@ -7,12 +7,16 @@ from typing import Any
 
 import numpy as np
 import pytest
+import torch
 
 from core.humans.base import PreferenceAnswer
 from core.sysid.config import Sampling
+from core.sysid.models import READOUT, SIModel
 from core.sysid.queries import AnswerModelFit, select_query
+from core.tasks.candidates import CandidateSet
 from server.schemas import StudyConfig
 from server.services import sysid_updates
+from server.services.blobs import npy_bytes
 
 
 @pytest.mark.parametrize("sampling", ["uniform", "belief", "infogain"])
@@ -46,3 +50,23 @@ def test_server_asks_what_core_asks(
     )
     assert got == want and len(set(got)) == n_way
     assert len(calls) == (sampling == "infogain")
+
+
+def test_a_versions_estimate_is_the_read_out_and_its_belief_the_mean_pool() -> None:
+    """The estimate the dashboard shows is read as every figure reads it (`READOUT`);
+    the stored belief, which the next query is chosen from, is Alg 2's mean pool."""
+    torch.manual_seed(4)
+    cfg = StudyConfig(task="wipe", mode="preference")
+    values = sysid_updates.candidate_values(cfg)
+    model = SIModel(3, len(values))
+    with torch.no_grad():  # confident slices that disagree, so the two pools differ
+        model.head.weight.mul_(30.0)
+    probe = np.random.default_rng(4).normal(size=(40, 3)) * 3.0
+    study = SimpleNamespace(config=cfg.model_dump())
+    session = SimpleNamespace(probe_slices=npy_bytes(probe), study=study)
+    est, belief = sysid_updates._estimate(model, session)  # type: ignore[arg-type]
+    c = CandidateSet(np.array(values), name="phi", units="")
+    assert est == pytest.approx(model.estimate(probe, c, READOUT))
+    assert est != pytest.approx(model.estimate(probe, c, "mean"), abs=1e-4)
+    mean_pool = model.session_distribution(probe)[0].detach().double().numpy()
+    assert np.allclose(belief, mean_pool)
