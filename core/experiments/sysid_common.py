@@ -118,10 +118,11 @@ class Scores:
 
 def score(si: SIModel, c: CandidateSet, world: SessionWorld, pooling: Pooling = READOUT) -> Scores:
     """`pooling`: how one belief is read from the slices (`core.sysid.models.Pooling`)."""
+    held = si.readout(world.heldout, c, pooling)  # one pass for its mean and its mode
     return Scores(
         abs(si.estimate(world.slices, c, pooling) - world.phi),
-        abs(si.estimate(world.heldout, c, pooling) - world.phi),
-        abs(si.mode(world.heldout, c, pooling) - world.phi),
+        abs(c.mean(held) - world.phi),
+        abs(c.mode(held) - world.phi),
     )
 
 

@@ -42,6 +42,15 @@ chosen on tuning seed 1 (Fig 4b's protocol, 24 worlds a task, held-out rollouts:
 height 5.3 mm by the median vs 6.4 by the mean, cube mass 0.067 vs 0.100 kg)."""
 
 
+def pool_slices(logits: torch.Tensor, pooling: Pooling) -> torch.Tensor:
+    """One belief (1, K) from per-slice logits (B, K), pooled as `pooling` says."""
+    if pooling == "log_linear":
+        return torch.softmax(torch.log_softmax(logits, dim=-1).mean(dim=0, keepdim=True), dim=-1)
+    if pooling != "mean":
+        raise ValueError(f"pooling must be 'mean' or 'log_linear', got {pooling!r}")
+    return torch.softmax(logits, dim=-1).mean(dim=0, keepdim=True)
+
+
 def mlp_trunk(input_dim: int, hidden: Sequence[int] = HIDDEN) -> nn.Sequential:
     """Linear+tanh layers input_dim -> hidden[0] -> ... -> hidden[-1], shared by SI and OSI."""
     if input_dim < 1 or not hidden or any(h < 1 for h in hidden):
@@ -142,16 +151,13 @@ class SIModel(_SliceModel):
         """One belief (1, K) from many slices (B, ...): by default the average of the
         per-slice distributions (what Eq 2/3 and the query rules use);
         `pooling="log_linear"`: their normalised geometric mean (the read-out, `READOUT`)."""
-        if pooling == "log_linear":
-            log_d = torch.log_softmax(self.logits(x), dim=-1).mean(dim=0, keepdim=True)
-            return torch.softmax(log_d, dim=-1)
-        if pooling != "mean":
-            raise ValueError(f"pooling must be 'mean' or 'log_linear', got {pooling!r}")
-        return self.forward(x).mean(dim=0, keepdim=True)
+        return pool_slices(self.logits(x), pooling)
 
-    def _read(
-        self, x: ArrayLike | torch.Tensor, candidates: CandidateSet, pooling: Pooling
+    def readout(
+        self, x: ArrayLike | torch.Tensor, candidates: CandidateSet, pooling: Pooling = READOUT
     ) -> np.ndarray:
+        """The belief (K,) over `candidates` that estimates are read from, without grad;
+        read it once where both its mean and its mode are wanted."""
         if len(candidates) != self.num_candidates:
             raise ValueError(
                 f"model predicts over {self.num_candidates} candidates, got {candidates!r}"
@@ -164,13 +170,13 @@ class SIModel(_SliceModel):
         self, x: ArrayLike | torch.Tensor, candidates: CandidateSet, pooling: Pooling = READOUT
     ) -> float:
         """Point estimate of φ: the mean over Φ of the belief read with `pooling`."""
-        return candidates.mean(self._read(x, candidates, pooling))
+        return candidates.mean(self.readout(x, candidates, pooling))
 
     def mode(
         self, x: ArrayLike | torch.Tensor, candidates: CandidateSet, pooling: Pooling = READOUT
     ) -> float:
         """The most probable candidate of the belief read with `pooling`."""
-        return float(candidates.values[int(np.argmax(self._read(x, candidates, pooling)))])
+        return candidates.mode(self.readout(x, candidates, pooling))
 
     def config(self) -> dict[str, Any]:
         return {**super().config(), "num_candidates": self.num_candidates}

@@ -53,12 +53,19 @@ class CandidateSet:
 
     def mean(self, dist: ArrayLike) -> float:
         """Expectation of a (K,) distribution over Φ: the SI model's point estimate."""
+        return float(self._check(dist) @ self.values)
+
+    def mode(self, dist: ArrayLike) -> float:
+        """The candidate a (K,) distribution over Φ gives the most mass."""
+        return float(self.values[int(np.argmax(self._check(dist)))])
+
+    def _check(self, dist: ArrayLike) -> NDArray[np.float64]:
         d = np.asarray(dist, dtype=np.float64)
         if d.shape != self.values.shape:
             raise ValueError(
                 f"distribution has shape {d.shape}, expected {self.values.shape} for {self.name!r}"
             )
-        return float(d @ self.values)
+        return d
 
 
 def _grid(start: float, step: float, count: int) -> NDArray[np.float64]:

@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 
 from core.humans.base import PreferenceAnswer
 from core.sysid.finetune import apply_preference
-from core.sysid.models import SIModel
+from core.sysid.models import READOUT, SIModel, pool_slices
 from core.sysid.queries import AnswerModelFit, select_query
 from core.sysid.slices import slice_dim
 from core.tasks.candidates import CandidateSet
@@ -120,10 +120,11 @@ def _estimate(model: SIModel, session: StudySession) -> tuple[float, list[float]
     """SI's estimate on the session's probe slices (the read-out, as every figure reads
     it) and the belief the next query is chosen from (the mean pool, as in Alg 2)."""
     assert session.probe_slices is not None
-    probe = npy_load(session.probe_slices)
     with torch.no_grad():
-        belief = model.session_distribution(probe)[0].double().numpy()
-    return model.estimate(probe, session_candidates(session)), belief.tolist()
+        logits = model.logits(npy_load(session.probe_slices))  # one pass for both pools
+        belief = pool_slices(logits, "mean")[0].double().numpy()
+        readout = pool_slices(logits, READOUT)[0].double().numpy()
+    return session_candidates(session).mean(readout), belief.tolist()
 
 
 def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -> Query | None:

@@ -31,6 +31,15 @@ def test_mean_is_the_expectation_and_checks_shape() -> None:
         phis.mean(np.ones(10) / 10)
 
 
+def test_mode_is_the_most_probable_candidate_and_checks_shape() -> None:
+    phis = desk_heights()
+    d = np.full(len(phis), 0.05)
+    d[7] = 0.5
+    assert phis.mode(d) == pytest.approx(0.83)
+    with pytest.raises(ValueError, match=r"\(10,\).*\(11,\)"):
+        phis.mode(np.ones(10) / 10)
+
+
 def test_values_are_validated_and_read_only() -> None:
     with pytest.raises(ValueError, match="strictly increasing"):
         CandidateSet(np.array([0.2, 0.1]), name="x", units="m")
