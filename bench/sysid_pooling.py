@@ -8,7 +8,9 @@ the mean pool; only the read-out differs).
     python -m bench.sysid_pooling [--task push] [--seed 1] [--sessions 20] [--answers 30]
         [--sampling infogain] [--wrong 0.0]
 
-Prints, per pooling, the mean held-out |error| after 0, 5, 10, 20 and the last answer,
+Prints, per pooling, the mean held-out |error| of the estimate (anchored on the
+pretrained read-out, `core.sysid.models.anchored_estimate`, with the pooling's belief)
+after 0, 5, 10, 20 and the last answer,
 the floor, and the first answer count within 1 mm / 0.03 kg of it (the efficiency
 experiment's `answers_to_floor`). Needs the pretrained checkpoints.
 """

@@ -175,7 +175,11 @@ class SIParams(Stored):
     belief: list[float]
     """The model's distribution over Φ on the session's own slices, averaged over them:
     what the next query is chosen from (the version's estimate is the read-out,
-    `core.sysid.models.READOUT`)."""
+    `core.sysid.models.READOUT`, anchored as `core.sysid.models.anchored_estimate`)."""
+    prior: list[float] | None = None
+    """The first version's read-out on the probe slices, carried to every later version:
+    what its estimate is anchored on. None on versions stored before anchoring (their
+    estimate is their read-out's mean)."""
     origin: str | None = None
     """First version only: where the weights came from."""
     updated: bool | None = None

@@ -10,7 +10,9 @@ teacher, candidate draws and learning rate. Every method is then scored on the h
 rollouts (the headline) and on the own slices; OSI gets the same data, trained on the
 same continuous φ, and is read by the median of its slices' predictions (`OSI_READOUT`,
 its better pool on the tuning seed; the mean pool's figure is kept beside it), SI by
-the log-linear pool (`READOUT`). `floor` is the nearest candidate's error, the best a single
+the log-linear pool (`READOUT`), its estimate the pretrained SI's physics estimate
+projected onto the cell of the fine-tuned belief's mode (`anchored_estimate`; the
+distribution's mean and mode beside it). `floor` is the nearest candidate's error, the best a single
 candidate can do. The default teacher is the paper's faked human ("perfect": the
 candidate closest to the truth).
 """
@@ -55,7 +57,7 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
     judge = preference_teacher_for(spec, "wipe", models.controller, films)
     env = make_env("wipe")
     rng = np.random.default_rng(seed + 12)
-    fields = ("heldout", "own", "heldout_mode")
+    fields = ("heldout", "own", "heldout_mean", "heldout_mode")
     errors: dict[str, dict[str, list[list[float]]]] = {k: {f: [] for f in fields} for k in METHODS}
     rows: list[list[Any]] = []
     session_seeds: list[int] = []
@@ -67,7 +69,7 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
             session_seeds.append(world.session_seed)
             osi_own = abs(models.osi.estimate(world.slices) - phi)
             osi_held = abs(models.osi.estimate(world.heldout) - phi)
-            for f, v in zip(fields, (osi_held, osi_own, osi_held), strict=True):
+            for f, v in zip(fields, (osi_held, osi_own, osi_held, osi_held), strict=True):
                 per["osi"][f].append(v)
             osi_mean_pool.append(abs(models.osi.estimate(world.heldout, "mean") - phi))
             for key, loss in (("ours", "soft"), ("ours_ce", "ce")):
@@ -106,6 +108,9 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
             summary[k]["mean_pool_mean_abs_error"] = round(float(np.mean(osi_mean_pool)), 6)
         else:
             summary[k]["pooling"] = READOUT
+            summary[k]["estimate"] = "anchored"
+            dist = np.array(errors[k]["heldout_mean"])
+            summary[k]["distribution_mean_abs_error"] = round(float(dist.mean()), 6)
             mode = np.array(errors[k]["heldout_mode"])
             summary[k]["mode_abs_error"] = mode.mean(axis=1).round(6).tolist()
             summary[k]["mode_mean_abs_error"] = round(float(mode.mean()), 6)

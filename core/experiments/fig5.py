@@ -5,8 +5,10 @@ with a true φ drawn from the continuous range Φ covers: the session's own slic
 from one rollout of the controller believing the prior (the middle of Φ) and two more
 rollouts of the same world (fresh seeds) are held out; then Alg 2 runs `steps`
 preference steps and we record SI's error after every step (step 0 = pretrained SI) on
-the held-out rollouts (`mean_error`, the headline), on the own slices (`own_mean_error`)
-and as the distribution's mode (`mode_mean_error`). `floor` is the mean
+the held-out rollouts (`mean_error`, the headline: the estimate `anchored_estimate`,
+the pretrained SI's physics estimate projected onto the cell of the current belief's
+mode), on the own slices (`own_mean_error`) and as the distribution's mean and mode
+(`distribution_mean_error`, `mode_mean_error`). `floor` is the mean
 nearest-candidate error. Every level sees the same sessions (true φ, slices, seeds), so
 the curves differ only by the teacher: the paper's faked human by default ("perfect",
 the closest candidate, answering the opposite with probability w), or the
@@ -100,12 +102,12 @@ def run_sessions(
     cfg: FinetuneConfig,
     pooling: Pooling = READOUT,
 ) -> dict[str, np.ndarray]:
-    """{"heldout"|"own"|"mode": (sessions, steps + 1) errors} of Alg 2 from the pretrained
+    """{"heldout"|"own"|"mean"|"mode": (sessions, steps + 1) errors} of Alg 2 from the pretrained
     SI in every world (step 0 = pretrained), each session from its own seed; SI's belief
     read with `pooling` (the update does not depend on it)."""
     c = w.models.candidates
     sessions = len(w.worlds)
-    errs = {k: np.zeros((sessions, steps + 1)) for k in ("heldout", "own", "mode")}
+    errs = {k: np.zeros((sessions, steps + 1)) for k in ("heldout", "own", "mean", "mode")}
     for j, world in enumerate(w.worlds):
         session = PreferenceSession(
             copy.deepcopy(w.models.si), c, w.env, w.models.controller, world.phi, world.slices, cfg
@@ -115,11 +117,8 @@ def run_sessions(
             if k:
                 session.step(teacher, srng)
             sc = score(session.model, c, world, pooling)
-            errs["heldout"][j, k], errs["own"][j, k], errs["mode"][j, k] = (
-                sc.heldout,
-                sc.own,
-                sc.heldout_mode,
-            )
+            errs["heldout"][j, k], errs["own"][j, k] = sc.heldout, sc.own
+            errs["mean"][j, k], errs["mode"][j, k] = sc.heldout_mean, sc.heldout_mode
     return errs
 
 
@@ -132,7 +131,7 @@ def session_errors(
     cfg: FinetuneConfig,
     family: str = "perfect",
 ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
-    """{level: {"heldout"|"own"|"mode": (sessions, steps + 1) errors}} and the setup."""
+    """{level: {"heldout"|"own"|"mean"|"mode": (sessions, steps + 1) errors}} and the setup."""
     w = prepare_worlds(task, quick, seed, sessions)
     if family == PIXEL:  # level w is the pixel teacher's mistake rate; each answer films
         with server_films(w.models.controller) as films:
@@ -169,6 +168,7 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
                 "mean_error": e["heldout"].mean(axis=0).round(6).tolist(),
                 "std_error": e["heldout"].std(axis=0).round(6).tolist(),
                 "own_mean_error": e["own"].mean(axis=0).round(6).tolist(),
+                "distribution_mean_error": e["mean"].mean(axis=0).round(6).tolist(),
                 "mode_mean_error": e["mode"].mean(axis=0).round(6).tolist(),
                 "worst_change": round(float((e["heldout"][:, -1] - e["heldout"][:, 0]).max()), 6),
                 "sessions_worse": int((e["heldout"][:, -1] > e["heldout"][:, 0]).sum()),

@@ -22,7 +22,7 @@ from core.policy.controller import ExpertController, LowLevelController
 from core.policy.learned import load_controller
 from core.pretrain_cli import prior_phi
 from core.sysid.checkpoints import load_osi, load_si
-from core.sysid.models import READOUT, OSIModel, Pooling, SIModel
+from core.sysid.models import READOUT, OSIModel, Pooling, SIModel, anchored_estimate
 from core.sysid.slices import candidate_targets, collect_si_dataset, rollout_slices, slice_dim
 from core.sysid.training import PretrainConfig, pretrain_osi, pretrain_si
 from core.tasks import candidates_for
@@ -91,6 +91,10 @@ class SessionWorld:
     heldout: FloatArray
     session_seed: int
     rollout_seeds: list[int]
+    prior_own: np.ndarray
+    """The pretrained SI's read-out of the own slices (what `anchored_estimate` anchors on)."""
+    prior_heldout: np.ndarray
+    """The same on the held-out rollouts."""
 
 
 def make_world(
@@ -101,7 +105,17 @@ def make_world(
     prior = prior_phi(models.candidates)
     seeds = [int(rng.integers(2**31)) for _ in range(1 + HELDOUT_ROLLOUTS)]
     runs = [rollout_slices(env, models.controller, phi, prior, s) for s in seeds]
-    return SessionWorld(phi, runs[0], np.concatenate(runs[1:]), int(rng.integers(2**31)), seeds)
+    own, held = runs[0], np.concatenate(runs[1:])
+    c, si = models.candidates, models.si
+    return SessionWorld(
+        phi,
+        own,
+        held,
+        int(rng.integers(2**31)),
+        seeds,
+        si.readout(own, c),
+        si.readout(held, c),
+    )
 
 
 @dataclass
@@ -109,18 +123,22 @@ class Scores:
     """Absolute errors of one SI state in one world."""
 
     own: float
-    """Mean of the distribution, on the session's own slices."""
+    """The estimate (`anchored_estimate`), on the session's own slices."""
     heldout: float
-    """Mean of the distribution, on held-out rollouts of the same world (the headline)."""
+    """The estimate on held-out rollouts of the same world (the headline)."""
+    heldout_mean: float
+    """The distribution's mean, on the held-out rollouts."""
     heldout_mode: float
-    """Mode of the distribution, on the held-out rollouts."""
+    """The distribution's mode, on the held-out rollouts."""
 
 
 def score(si: SIModel, c: CandidateSet, world: SessionWorld, pooling: Pooling = READOUT) -> Scores:
     """`pooling`: how one belief is read from the slices (`core.sysid.models.Pooling`)."""
-    held = si.readout(world.heldout, c, pooling)  # one pass for its mean and its mode
+    held = si.readout(world.heldout, c, pooling)  # one pass for the estimate, mean and mode
+    own = si.readout(world.slices, c, pooling)
     return Scores(
-        abs(si.estimate(world.slices, c, pooling) - world.phi),
+        abs(anchored_estimate(world.prior_own, own, c) - world.phi),
+        abs(anchored_estimate(world.prior_heldout, held, c) - world.phi),
         abs(c.mean(held) - world.phi),
         abs(c.mode(held) - world.phi),
     )

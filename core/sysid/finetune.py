@@ -28,7 +28,7 @@ from core.humans.base import PreferenceAnswer, PreferenceTeacher, QueryTruth
 from core.humans.outcomes import ClipOutcome
 from core.policy.controller import LowLevelController
 from core.sysid.config import FinetuneConfig, FinetuneLoss, Trainable
-from core.sysid.models import SIModel
+from core.sysid.models import SIModel, anchored_estimate
 from core.sysid.queries import AnswerModelFit, select_query
 from core.sysid.training import finetune_step
 from core.tasks.candidates import CandidateSet
@@ -165,10 +165,13 @@ class PreferenceSession:
                 f"{len(self.candidates)}"
             )
         self._optimizer = finetune_optimizer(self.model, self.cfg.lr, self.cfg.trainable)
+        # The start model's read-out, which every later estimate is anchored on.
+        self.prior = self.model.readout(self.slices, self.candidates)
 
     def estimate(self) -> float:
-        """SI's current point estimate of φ from the session's slices."""
-        return self.model.estimate(self.slices, self.candidates)
+        """SI's current point estimate of φ from the session's slices (`anchored_estimate`)."""
+        belief = self.model.readout(self.slices, self.candidates)
+        return anchored_estimate(self.prior, belief, self.candidates)
 
     def belief(self) -> FloatArray:
         with torch.no_grad():

@@ -6,6 +6,7 @@ normalisation as buffers, so a checkpoint alone reproduces the estimates.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any, ClassVar, Literal
 
@@ -32,6 +33,56 @@ READOUT: Pooling = "log_linear"
 read-out only: the update (Eq 2/3) and the query rules keep the mean pool, so switching
 it changes what is reported, not what is learnt or asked (docs/learning.md, "Reading one
 belief from many slices")."""
+
+
+def anchored_estimate(prior: np.ndarray, belief: np.ndarray, candidates: CandidateSet) -> float:
+    """SI's estimate of φ (every figure, the server, the dashboard), from two read-outs
+    of the same slices: `prior`, the pretrained SI's, and `belief`, the current SI's.
+
+    The belief says which candidate's cell φ lies in (the φ closer to that candidate
+    than to any other), with what probability: the preferences' verdict, "this one is
+    closest". The physics says where inside a cell: φ ~ N(anchor, σ²), the anchor being
+    `prior`'s mean (finer than Φ's spacing) and σ² what `prior` spreads beyond the least
+    a belief with that mean can spread on Φ (the interpolation of its two neighbouring
+    candidates): near 0 where the rollouts pin φ down (a desk's contact), wide where
+    they do not (a cube's mass). The estimate is the belief's expectation of φ's mean
+    within each cell: inside a cell the anchor stays nearly put; a cell it lies outside
+    contributes its edge nearest the anchor when σ is small, its candidate when σ is
+    wide. With σ = 0 and a sure belief it is the anchor's projection onto the cell,
+    never farther from a φ inside it than the anchor was. No free parameter; reading
+    the pretrained belief (`belief` = `prior`) gives about the anchor. The distribution's
+    own mean and mode are reported beside it (docs/learning.md, "The estimate")."""
+    v = candidates.values
+    p, b = np.asarray(prior, dtype=np.float64), np.asarray(belief, dtype=np.float64)
+    if p.shape != v.shape or b.shape != v.shape:
+        raise ValueError(f"prior {p.shape} and belief {b.shape} must both be {v.shape}")
+    anchor = float(p @ v)
+    k = int(np.clip(np.searchsorted(v, anchor) - 1, 0, len(v) - 2))
+    least = max(anchor - v[k], 0.0) * max(v[k + 1] - anchor, 0.0)
+    sigma = math.sqrt(max(float(p @ (v - anchor) ** 2) - least, 0.0))
+    within = [_truncated_normal_mean(anchor, sigma, *candidates.cell(c)) for c in v]
+    return float(b @ np.array(within) / b.sum())
+
+
+def _truncated_normal_mean(mean: float, sigma: float, lo: float, hi: float) -> float:
+    """E[x | lo <= x <= hi] for x ~ N(mean, sigma²); sigma = 0 is the projection."""
+    if sigma <= 1e-12 * max(hi - lo, 1e-300):
+        return float(min(max(mean, lo), hi))
+    a, b = (lo - mean) / sigma, (hi - mean) / sigma
+    mass = _normal_cdf(b) - _normal_cdf(a)
+    if mass < 1e-12:  # the mean far outside: the limit is the interval's nearer end
+        return lo if mean < lo else hi
+    out = mean + sigma * (_normal_pdf(a) - _normal_pdf(b)) / mass
+    return float(min(max(out, lo), hi))
+
+
+def _normal_pdf(z: float) -> float:
+    return math.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+
+
+def _normal_cdf(z: float) -> float:
+    return 0.5 * (1 + math.erf(z / math.sqrt(2)))
+
 
 OSIPooling = Literal["mean", "median"]
 """How OSI's per-slice regressions become one estimate: their mean or their median."""

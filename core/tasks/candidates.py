@@ -59,6 +59,14 @@ class CandidateSet:
         """The candidate a (K,) distribution over Φ gives the most mass."""
         return float(self.values[int(np.argmax(self._check(dist)))])
 
+    def cell(self, value: float) -> tuple[float, float]:
+        """The φ closer to candidate `value` than to any other, within Φ's range: from the
+        midpoint with its lower neighbour (or Φ's lowest value) to the one with its upper."""
+        k, v = self.index_of(value), self.values
+        lo = (v[k - 1] + v[k]) / 2 if k > 0 else v[0]
+        hi = (v[k] + v[k + 1]) / 2 if k < len(v) - 1 else v[-1]
+        return float(lo), float(hi)
+
     def _check(self, dist: ArrayLike) -> NDArray[np.float64]:
         d = np.asarray(dist, dtype=np.float64)
         if d.shape != self.values.shape:

@@ -5,7 +5,9 @@ slices Eq 2/3 are applied to), which is what the dashboard plots. docs/learning.
 headline is the error on rollouts SI was never tuned on; this rolls each preference
 session's world out again (its hidden true φ, the controller believing the middle of
 Φ as the probe did, new seeds) and reads the session's first and last SI versions
-there, so a study run through the API is scored as the experiments score theirs.
+there (the estimate anchored on the first version's read-out, as
+`core.sysid.models.anchored_estimate`), so a study run through the API is scored as the
+experiments score theirs.
 For researchers after a study: it runs the rollouts in the caller's process.
 """
 
@@ -17,6 +19,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session, undefer
 
+from core.sysid.models import anchored_estimate
 from core.sysid.slices import rollout_slices
 from core.tasks import make_env
 from core.types import check_task
@@ -59,14 +62,19 @@ def session_heldout(
         ]
     )
     own = npy_load(session.probe_slices)
+    assert versions[0].weights is not None
+    first = si_from_bytes(versions[0].weights)  # what every version is anchored on
+    prior = {"heldout": first.readout(heldout, cands), "own": first.readout(own, cands)}
 
     def errors(v: ModelVersion) -> dict[str, float]:
         assert v.weights is not None
         si = si_from_bytes(v.weights)
+        held = si.readout(heldout, cands)
         return {
-            "heldout": abs(si.estimate(heldout, cands) - phi),
-            "heldout_mode": abs(si.mode(heldout, cands) - phi),
-            "own": abs(si.estimate(own, cands) - phi),
+            "heldout": abs(anchored_estimate(prior["heldout"], held, cands) - phi),
+            "heldout_mean": abs(cands.mean(held) - phi),
+            "heldout_mode": abs(cands.mode(held) - phi),
+            "own": abs(anchored_estimate(prior["own"], si.readout(own, cands), cands) - phi),
         }
 
     return {
@@ -107,7 +115,9 @@ def study_heldout(
         "rollouts": rollouts,
         "sessions": rows,
         "mean": {
-            part: {key: mean(part, key) for key in ("heldout", "heldout_mode", "own")}
+            part: {
+                key: mean(part, key) for key in ("heldout", "heldout_mean", "heldout_mode", "own")
+            }
             for part in ("start", "final")
         },
         "mean_floor": float(np.mean([r["floor"] for r in rows])),

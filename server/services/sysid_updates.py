@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 
 from core.humans.base import PreferenceAnswer
 from core.sysid.finetune import apply_preference
-from core.sysid.models import READOUT, SIModel, pool_slices
+from core.sysid.models import READOUT, SIModel, anchored_estimate, pool_slices
 from core.sysid.queries import AnswerModelFit, select_query
 from core.sysid.slices import slice_dim
 from core.tasks.candidates import CandidateSet
@@ -116,15 +116,20 @@ def session_candidates(session: StudySession) -> CandidateSet:
     return CandidateSet(np.array(candidate_values(cfg)), name="phi", units="")
 
 
-def _estimate(model: SIModel, session: StudySession) -> tuple[float, list[float]]:
-    """SI's estimate on the session's probe slices (the read-out, as every figure reads
-    it) and the belief the next query is chosen from (the mean pool, as in Alg 2)."""
+def _estimate(
+    model: SIModel, session: StudySession, prior: list[float] | None
+) -> tuple[float, list[float], list[float]]:
+    """SI's estimate on the session's probe slices (the read-out anchored on `prior`, as
+    every figure reads it; `prior` None: this is the first version, anchored on itself),
+    the belief the next query is chosen from (the mean pool, as in Alg 2) and the prior."""
     assert session.probe_slices is not None
+    cands = session_candidates(session)
     with torch.no_grad():
         logits = model.logits(npy_load(session.probe_slices))  # one pass for both pools
         belief = pool_slices(logits, "mean")[0].double().numpy()
         readout = pool_slices(logits, READOUT)[0].double().numpy()
-    return session_candidates(session).mean(readout), belief.tolist()
+    start = readout if prior is None else np.asarray(prior, dtype=np.float64)
+    return anchored_estimate(start, readout, cands), belief.tolist(), start.tolist()
 
 
 def _propose(db: Session, session: StudySession, mv: ModelVersion, index: int) -> Query | None:
@@ -318,7 +323,7 @@ def _first_version(
     session.probe_slices = npy_bytes(probe)
     model, label = initial_si_model(task, len(cands), probe, session.seed, settings)
     label = start_model(model, label, study_config(session.study))
-    est, belief = _estimate(model, session)
+    est, belief, prior = _estimate(model, session, None)
     mv = new_version(
         db,
         session,
@@ -327,7 +332,7 @@ def _first_version(
         None,
         weights=si_checkpoint(model),
         estimate=est,
-        params=SIParams(belief=belief, origin=label).dump(),
+        params=SIParams(belief=belief, prior=prior, origin=label).dump(),
     )
     _record_si(session, 0, est)
     preference_ahead.propose_next(db, session, mv, 0, _propose)
@@ -353,7 +358,7 @@ def _apply_preference(db: Session, session: StudySession, answer_id: str) -> Non
         return
     model = si_from_bytes(parent.weights)
     loss = _fine_tune(session, model, answer, PreferenceTruth.model_validate(q.truth).shown)
-    est, belief = _estimate(model, session)
+    est, belief, prior = _estimate(model, session, SIParams.model_validate(parent.params).prior)
     mv = new_version(
         db,
         session,
@@ -363,7 +368,7 @@ def _apply_preference(db: Session, session: StudySession, answer_id: str) -> Non
         weights=si_checkpoint(model) if loss is not None else parent.weights,
         estimate=est,
         loss=loss,
-        params=SIParams(belief=belief, updated=loss is not None).dump(),
+        params=SIParams(belief=belief, prior=prior, updated=loss is not None).dump(),
     )
     index = PreferencePayload.model_validate(q.payload).index
     _record_si(session, index + 1, est)

@@ -19,7 +19,8 @@ def test_fig5_quick_writes_outputs_and_claims_direction(tmp_path: Path) -> None:
         setup = summary["config"]["setups"][task]
         assert len(setup["session_seeds"]) == summary["config"]["sessions"]
         for level in LEVELS:
-            for key in ("mean_error", "std_error", "own_mean_error", "mode_mean_error"):
+            keys = ("mean_error", "std_error", "own_mean_error", "distribution_mean_error")
+            for key in (*keys, "mode_mean_error"):
                 assert len(summary[task][level][key]) == len(summary["steps"])
             for key in ("sessions_worse", "mode_sessions_worse"):
                 assert 0 <= summary[task][level][key] <= summary["config"]["sessions"]

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from core.sysid.models import HIDDEN, OSIModel, SIModel, mlp_trunk
+from core.sysid.models import HIDDEN, OSIModel, SIModel, anchored_estimate, mlp_trunk
 from core.tasks.candidates import CandidateSet, cube_masses, desk_heights
 
 
@@ -109,3 +109,37 @@ def test_osi_median_read_out_ignores_one_outlying_slice() -> None:
 def test_unknown_pooling_is_a_clear_error() -> None:
     with pytest.raises(ValueError, match="pooling must be"):
         SIModel(2, 3).session_distribution(np.zeros((2, 2)), "median")  # type: ignore[arg-type]
+
+
+def _sure(c: CandidateSet, value: float) -> np.ndarray:
+    return np.eye(len(c))[c.index_of(value)]
+
+
+def test_anchored_estimate_projects_a_pinned_anchor_onto_the_preferred_cell() -> None:
+    """A prior that is exactly its anchor's interpolation (σ = 0) is moved only as far as
+    the preferred candidate's cell demands, and never away from a φ in that cell."""
+    c = desk_heights()
+    prior = 0.7 * _sure(c, 0.79) + 0.3 * _sure(c, 0.80)  # anchor 0.793, nothing spread
+    assert anchored_estimate(prior, _sure(c, 0.79), c) == pytest.approx(0.793)
+    assert anchored_estimate(prior, _sure(c, 0.81), c) == pytest.approx(0.805)
+    assert anchored_estimate(prior, _sure(c, 0.77), c) == pytest.approx(0.775)
+    assert anchored_estimate(prior, prior, c) == pytest.approx(0.793, abs=1e-3)
+    rng = np.random.default_rng(0)
+    for w in rng.uniform(0, 1, 20):
+        p = w * _sure(c, 0.83) + (1 - w) * _sure(c, 0.84)
+        anchor = c.mean(p)
+        for truth in rng.uniform(*c.cell(0.81), 5):
+            assert abs(anchored_estimate(p, _sure(c, 0.81), c) - truth) <= abs(anchor - truth)
+
+
+def test_anchored_estimate_follows_the_preferences_where_the_physics_is_vague() -> None:
+    """A flat prior (anchor 0.81, spread over all of Φ) hands the estimate to the belief:
+    a sure belief gives its candidate, a split one the split's mean."""
+    c = desk_heights()
+    flat = np.full(len(c), 1 / len(c))
+    assert anchored_estimate(flat, _sure(c, 0.78), c) == pytest.approx(0.78, abs=5e-4)
+    split = 0.5 * _sure(c, 0.78) + 0.5 * _sure(c, 0.84)
+    assert anchored_estimate(flat, split, c) == pytest.approx(0.81, abs=3e-4)
+    assert anchored_estimate(flat, flat, c) == pytest.approx(0.81, abs=1e-9)
+    with pytest.raises(ValueError, match=r"\(10,\).*\(11,\)"):
+        anchored_estimate(flat, np.ones(10) / 10, c)

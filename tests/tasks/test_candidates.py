@@ -40,6 +40,15 @@ def test_mode_is_the_most_probable_candidate_and_checks_shape() -> None:
         phis.mode(np.ones(10) / 10)
 
 
+def test_cells_split_the_range_at_midpoints() -> None:
+    phis = desk_heights()
+    assert phis.cell(0.76) == pytest.approx((0.76, 0.765))
+    assert phis.cell(0.81) == pytest.approx((0.805, 0.815))
+    assert phis.cell(0.86) == pytest.approx((0.855, 0.86))
+    with pytest.raises(ValueError, match="not a candidate"):
+        phis.cell(0.812)
+
+
 def test_values_are_validated_and_read_only() -> None:
     with pytest.raises(ValueError, match="strictly increasing"):
         CandidateSet(np.array([0.2, 0.1]), name="x", units="m")

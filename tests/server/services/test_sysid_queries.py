@@ -11,7 +11,7 @@ import torch
 
 from core.humans.base import PreferenceAnswer
 from core.sysid.config import Sampling
-from core.sysid.models import READOUT, SIModel
+from core.sysid.models import READOUT, SIModel, anchored_estimate
 from core.sysid.queries import AnswerModelFit, select_query
 from core.tasks.candidates import CandidateSet
 from server.schemas import StudyConfig
@@ -52,9 +52,10 @@ def test_server_asks_what_core_asks(
     assert len(calls) == (sampling == "infogain")
 
 
-def test_a_versions_estimate_is_the_read_out_and_its_belief_the_mean_pool() -> None:
-    """The estimate the dashboard shows is read as every figure reads it (`READOUT`);
-    the stored belief, which the next query is chosen from, is Alg 2's mean pool."""
+def test_a_versions_estimate_is_the_anchored_read_out_and_its_belief_the_mean_pool() -> None:
+    """The estimate the dashboard shows is read as every figure reads it: the read-out
+    (`READOUT`) anchored on the first version's (`anchored_estimate`); the stored belief,
+    which the next query is chosen from, is Alg 2's mean pool."""
     torch.manual_seed(4)
     cfg = StudyConfig(task="wipe", mode="preference")
     values = sysid_updates.candidate_values(cfg)
@@ -64,9 +65,16 @@ def test_a_versions_estimate_is_the_read_out_and_its_belief_the_mean_pool() -> N
     probe = np.random.default_rng(4).normal(size=(40, 3)) * 3.0
     study = SimpleNamespace(config=cfg.model_dump())
     session = SimpleNamespace(probe_slices=npy_bytes(probe), study=study)
-    est, belief = sysid_updates._estimate(model, session)  # type: ignore[arg-type]
+    est, belief, prior = sysid_updates._estimate(model, session, None)  # type: ignore[arg-type]
     c = CandidateSet(np.array(values), name="phi", units="")
-    assert est == pytest.approx(model.estimate(probe, c, READOUT))
+    readout = model.readout(probe, c, READOUT)
+    assert np.allclose(prior, readout)  # a first version is its own anchor
+    assert est == pytest.approx(anchored_estimate(readout, readout, c))
     assert est != pytest.approx(model.estimate(probe, c, "mean"), abs=1e-4)
     mean_pool = model.session_distribution(probe)[0].detach().double().numpy()
     assert np.allclose(belief, mean_pool)
+    # A later version keeps the first one's prior and is anchored on it.
+    flat = [1 / len(values)] * len(values)
+    est2, _, prior2 = sysid_updates._estimate(model, session, flat)  # type: ignore[arg-type]
+    assert prior2 == pytest.approx(flat)
+    assert est2 == pytest.approx(anchored_estimate(np.array(flat), readout, c))
