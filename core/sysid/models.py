@@ -35,6 +35,15 @@ it changes what is reported, not what is learnt or asked (docs/learning.md, "Rea
 belief from many slices")."""
 
 
+ANCHOR_OUTLIER = 0.1
+"""The chance that the pretrained read-out is off by more than its spread says (a
+uniform over Φ's range mixed into the physics' normal, `anchored_estimate`): the
+lowest desks, which a rollout believing the prior never touches, are read 15-20 mm
+high with a narrow spread. Chosen on tuning seed 1 from 0.01, 0.03, 0.1, 0.3 (level
+on the cube mass; on the desk 3.00 vs 3.04 mm on Fig 4b's protocol, 2.21 / 1.70 vs
+2.31 / 1.69 mm after 10 / 30 answers on Fig 5's, against no mixture)."""
+
+
 def anchored_estimate(prior: np.ndarray, belief: np.ndarray, candidates: CandidateSet) -> float:
     """SI's estimate of φ (every figure, the server, the dashboard), from two read-outs
     of the same slices: `prior`, the pretrained SI's, and `belief`, the current SI's.
@@ -45,13 +54,13 @@ def anchored_estimate(prior: np.ndarray, belief: np.ndarray, candidates: Candida
     `prior`'s mean (finer than Φ's spacing) and σ² what `prior` spreads beyond the least
     a belief with that mean can spread on Φ (the interpolation of its two neighbouring
     candidates): near 0 where the rollouts pin φ down (a desk's contact), wide where
-    they do not (a cube's mass). The estimate is the belief's expectation of φ's mean
-    within each cell: inside a cell the anchor stays nearly put; a cell it lies outside
-    contributes its edge nearest the anchor when σ is small, its candidate when σ is
-    wide. With σ = 0 and a sure belief it is the anchor's projection onto the cell,
-    never farther from a φ inside it than the anchor was. No free parameter; reading
-    the pretrained belief (`belief` = `prior`) gives about the anchor. The distribution's
-    own mean and mode are reported beside it (docs/learning.md, "The estimate")."""
+    they do not (a cube's mass); mixed with a uniform over Φ's range (weight
+    `ANCHOR_OUTLIER`) for an anchor that is wrong however sure. The estimate is the
+    belief's expectation of φ's mean within each cell under that density: inside a
+    cell the anchor stays nearly put; a cell far from it contributes its middle (for an
+    inner cell, its candidate), one just past it an edge. Reading the pretrained belief (`belief` =
+    `prior`) gives about the anchor. The distribution's own mean and mode are reported
+    beside it (docs/learning.md, "The estimate")."""
     v = candidates.values
     p, b = np.asarray(prior, dtype=np.float64), np.asarray(belief, dtype=np.float64)
     if p.shape != v.shape or b.shape != v.shape:
@@ -60,8 +69,22 @@ def anchored_estimate(prior: np.ndarray, belief: np.ndarray, candidates: Candida
     k = int(np.clip(np.searchsorted(v, anchor) - 1, 0, len(v) - 2))
     least = max(anchor - v[k], 0.0) * max(v[k + 1] - anchor, 0.0)
     sigma = math.sqrt(max(float(p @ (v - anchor) ** 2) - least, 0.0))
-    within = [_truncated_normal_mean(anchor, sigma, *candidates.cell(c)) for c in v]
+    span = float(v[-1] - v[0])
+    within = []
+    for c in v:
+        lo, hi = candidates.cell(c)
+        physics = (1 - ANCHOR_OUTLIER) * _normal_mass(anchor, sigma, lo, hi)
+        outlier = ANCHOR_OUTLIER * (hi - lo) / span
+        mean = _truncated_normal_mean(anchor, sigma, lo, hi)
+        within.append((physics * mean + outlier * (lo + hi) / 2) / (physics + outlier))
     return float(b @ np.array(within) / b.sum())
+
+
+def _normal_mass(mean: float, sigma: float, lo: float, hi: float) -> float:
+    """P(lo <= x <= hi) for x ~ N(mean, sigma²); sigma = 0 is a point mass at the mean."""
+    if sigma <= 1e-12 * max(hi - lo, 1e-300):
+        return 1.0 if lo <= mean <= hi else 0.0
+    return _normal_cdf((hi - mean) / sigma) - _normal_cdf((lo - mean) / sigma)
 
 
 def _truncated_normal_mean(mean: float, sigma: float, lo: float, hi: float) -> float:

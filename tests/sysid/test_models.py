@@ -115,21 +115,25 @@ def _sure(c: CandidateSet, value: float) -> np.ndarray:
     return np.eye(len(c))[c.index_of(value)]
 
 
-def test_anchored_estimate_projects_a_pinned_anchor_onto_the_preferred_cell() -> None:
-    """A prior that is exactly its anchor's interpolation (σ = 0) is moved only as far as
-    the preferred candidate's cell demands, and never away from a φ in that cell."""
+def test_anchored_estimate_keeps_a_pinned_anchor_its_cell_agrees_with() -> None:
+    """A prior that is exactly its anchor's interpolation (σ = 0) keeps its anchor where
+    the belief's cell holds it, and gives way to the candidate where it does not."""
     c = desk_heights()
     prior = 0.7 * _sure(c, 0.79) + 0.3 * _sure(c, 0.80)  # anchor 0.793, nothing spread
-    assert anchored_estimate(prior, _sure(c, 0.79), c) == pytest.approx(0.793)
-    assert anchored_estimate(prior, _sure(c, 0.81), c) == pytest.approx(0.805)
-    assert anchored_estimate(prior, _sure(c, 0.77), c) == pytest.approx(0.775)
-    assert anchored_estimate(prior, prior, c) == pytest.approx(0.793, abs=1e-3)
-    rng = np.random.default_rng(0)
-    for w in rng.uniform(0, 1, 20):
-        p = w * _sure(c, 0.83) + (1 - w) * _sure(c, 0.84)
-        anchor = c.mean(p)
-        for truth in rng.uniform(*c.cell(0.81), 5):
-            assert abs(anchored_estimate(p, _sure(c, 0.81), c) - truth) <= abs(anchor - truth)
+    assert anchored_estimate(prior, _sure(c, 0.79), c) == pytest.approx(0.793, abs=1e-4)
+    assert anchored_estimate(prior, _sure(c, 0.81), c) == pytest.approx(0.81)
+    assert anchored_estimate(prior, _sure(c, 0.77), c) == pytest.approx(0.77)
+    assert 0.79 < anchored_estimate(prior, prior, c) < 0.80  # step 0: near the anchor
+
+
+def test_anchored_estimate_moves_a_near_anchor_to_the_cells_edge() -> None:
+    """A sure, slightly spread prior just past the preferred cell lands by its edge: the
+    estimate is closer to any φ in the cell than the cell's candidate is to its edge."""
+    c = desk_heights()
+    prior = 0.05 * _sure(c, 0.79) + 0.75 * _sure(c, 0.80) + 0.2 * _sure(c, 0.81)  # 0.8015
+    est = anchored_estimate(prior, _sure(c, 0.79), c)
+    lo, hi = c.cell(0.79)
+    assert lo < est < hi and est > 0.79 + 0.002, est
 
 
 def test_anchored_estimate_follows_the_preferences_where_the_physics_is_vague() -> None:
