@@ -179,7 +179,7 @@ class SIParams(Stored):
     prior: list[float] | None = None
     """The first version's read-out on the probe slices, carried to every later version:
     what its estimate is anchored on. None on versions stored before anchoring (their
-    estimate is their read-out's mean)."""
+    estimate is their read-out's mean; a version after one anchors on itself)."""
     origin: str | None = None
     """First version only: where the weights came from."""
     updated: bool | None = None

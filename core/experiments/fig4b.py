@@ -11,9 +11,9 @@ rollouts (the headline) and on the own slices; OSI gets the same data, trained o
 same continuous φ, and is read by the median of its slices' predictions (`OSI_READOUT`,
 its better pool on the tuning seed; the mean pool's figure is kept beside it), SI by
 the log-linear pool (`READOUT`), its estimate the pretrained SI's physics estimate
-projected onto the cell of the fine-tuned belief's mode (`anchored_estimate`; the
-distribution's mean and mode beside it). `floor` is the nearest candidate's error, the best a single
-candidate can do. The default teacher is the paper's faked human ("perfect": the
+placed inside the candidates' cells the fine-tuned belief weighs (`anchored_estimate`;
+the distribution's mean and mode beside it). `floor` is the nearest candidate's error,
+the best a single candidate can do. The default teacher is the paper's faked human ("perfect": the
 candidate closest to the truth).
 """
 

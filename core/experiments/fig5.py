@@ -6,8 +6,8 @@ from one rollout of the controller believing the prior (the middle of Φ) and tw
 rollouts of the same world (fresh seeds) are held out; then Alg 2 runs `steps`
 preference steps and we record SI's error after every step (step 0 = pretrained SI) on
 the held-out rollouts (`mean_error`, the headline: the estimate `anchored_estimate`,
-the pretrained SI's physics estimate projected onto the cell of the current belief's
-mode), on the own slices (`own_mean_error`) and as the distribution's mean and mode
+the pretrained SI's physics estimate placed inside the candidates' cells the current
+belief weighs), on the own slices (`own_mean_error`) and as the distribution's mean and mode
 (`distribution_mean_error`, `mode_mean_error`). `floor` is the mean
 nearest-candidate error. Every level sees the same sessions (true φ, slices, seeds), so
 the curves differ only by the teacher: the paper's faked human by default ("perfect",

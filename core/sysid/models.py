@@ -58,9 +58,9 @@ def anchored_estimate(prior: np.ndarray, belief: np.ndarray, candidates: Candida
     `ANCHOR_OUTLIER`) for an anchor that is wrong however sure. The estimate is the
     belief's expectation of φ's mean within each cell under that density: inside a
     cell the anchor stays nearly put; a cell far from it contributes its middle (for an
-    inner cell, its candidate), one just past it an edge. Reading the pretrained belief (`belief` =
-    `prior`) gives about the anchor. The distribution's own mean and mode are reported
-    beside it (docs/learning.md, "The estimate")."""
+    inner cell, its candidate), one just past it an edge. Reading the pretrained belief
+    (`belief` = `prior`) gives about the anchor. The distribution's own mean and mode
+    are reported beside it (docs/learning.md, "The estimate")."""
     v = candidates.values
     p, b = np.asarray(prior, dtype=np.float64), np.asarray(belief, dtype=np.float64)
     if p.shape != v.shape or b.shape != v.shape:
