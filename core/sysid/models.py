@@ -73,30 +73,24 @@ def anchored_estimate(prior: np.ndarray, belief: np.ndarray, candidates: Candida
     within = []
     for c in v:
         lo, hi = candidates.cell(c)
-        physics = (1 - ANCHOR_OUTLIER) * _normal_mass(anchor, sigma, lo, hi)
+        mass, mean = _truncated_normal(anchor, sigma, lo, hi)
+        physics = (1 - ANCHOR_OUTLIER) * mass
         outlier = ANCHOR_OUTLIER * (hi - lo) / span
-        mean = _truncated_normal_mean(anchor, sigma, lo, hi)
         within.append((physics * mean + outlier * (lo + hi) / 2) / (physics + outlier))
     return float(b @ np.array(within) / b.sum())
 
 
-def _normal_mass(mean: float, sigma: float, lo: float, hi: float) -> float:
-    """P(lo <= x <= hi) for x ~ N(mean, sigma²); sigma = 0 is a point mass at the mean."""
+def _truncated_normal(mean: float, sigma: float, lo: float, hi: float) -> tuple[float, float]:
+    """P(lo <= x <= hi) and E[x | lo <= x <= hi] for x ~ N(mean, sigma²); sigma = 0 is a
+    point mass at the mean (its mean conditioned on the interval: the projection)."""
     if sigma <= 1e-12 * max(hi - lo, 1e-300):
-        return 1.0 if lo <= mean <= hi else 0.0
-    return _normal_cdf((hi - mean) / sigma) - _normal_cdf((lo - mean) / sigma)
-
-
-def _truncated_normal_mean(mean: float, sigma: float, lo: float, hi: float) -> float:
-    """E[x | lo <= x <= hi] for x ~ N(mean, sigma²); sigma = 0 is the projection."""
-    if sigma <= 1e-12 * max(hi - lo, 1e-300):
-        return float(min(max(mean, lo), hi))
+        return (1.0 if lo <= mean <= hi else 0.0), float(min(max(mean, lo), hi))
     a, b = (lo - mean) / sigma, (hi - mean) / sigma
     mass = _normal_cdf(b) - _normal_cdf(a)
     if mass < 1e-12:  # the mean far outside: the limit is the interval's nearer end
-        return lo if mean < lo else hi
+        return mass, lo if mean < lo else hi
     out = mean + sigma * (_normal_pdf(a) - _normal_pdf(b)) / mass
-    return float(min(max(out, lo), hi))
+    return mass, float(min(max(out, lo), hi))
 
 
 def _normal_pdf(z: float) -> float:
