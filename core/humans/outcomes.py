@@ -15,6 +15,14 @@ from core.types import Task, check_task
 
 FORCE_DEVIATION_WEIGHT = 0.1
 """Weight of the press-force deviation in a wipe clip's score (see `ClipOutcome`)."""
+PUSH_GOOD_STOP = 0.0032
+"""Where a good push leaves the cube: this far past the target along the push line (m).
+The visible-outcome score of a push is the cube's distance from this point along the
+line, calibrated so that the clip run with the true mass scores best in expectation:
+on tuning seed 1 (`coachlab experiment teacher-bias --seed 1`, 10 truths, 16 clip
+seeds) 3.2 mm zeroes the mean bias. π_actual's true-mass pushes stop 2.3 mm past on
+average there; the extra 0.9 mm offsets the wider spread of too-heavy beliefs' pushes,
+which a mean distance penalises more than too-light ones' (docs/learning.md)."""
 
 
 @dataclass(frozen=True)
@@ -23,9 +31,12 @@ class ClipOutcome:
 
     Wipe clips are judged by `contact_in_band_fraction`, the fraction of time the
     sponge touches the desk with a force in [1 N, 60 N]; push clips by
-    `final_distance`, the final cube-to-target distance in metres (measured from the
-    point a true-mass push stops at when `final_overshoot` and `expected_overshoot`
-    are given). `frame_scores`
+    `final_distance`, the final cube-to-target distance in metres, or, when
+    `final_overshoot` and `expected_overshoot` are given, by how far short of or past
+    the good stop point (`PUSH_GOOD_STOP`) the cube rests along the push line: what
+    tells a viewer the push was too soft or too hard. (A sideways miss is the steering's
+    error, not the mass's, and scoring it too biased the teacher toward light masses,
+    whose shorter pushes drift less.) `frame_scores`
     optionally splits the score over frames (e.g. in-band indicator / T), which
     lets a myopic teacher (B-Pref γ < 1) weight the end of the clip more.
 
@@ -48,9 +59,8 @@ class ClipOutcome:
     """Push (optional): the cube's final offset along the push line past the target (m,
     negative: stopped short), what a viewer sees of an over- or under-push."""
     expected_overshoot: float | None = None
-    """Push (optional): where a push with the true mass stops on average (m, see
-    `core.tasks.push.PUSH_EXPECTED_OVERSHOOT`); with `final_overshoot` the score is the
-    distance from that point instead of from the target."""
+    """Push (optional): where a good push stops along the push line (m, `PUSH_GOOD_STOP`);
+    with `final_overshoot` the score is the distance from that point along the line."""
 
     def __post_init__(self) -> None:
         _CHECKS[check_task(self.task)](self)
@@ -67,7 +77,8 @@ class ClipOutcome:
     @property
     def score(self) -> float:
         """Higher is better: the in-band fraction (wipe, minus the weighted force deviation
-        when given) or minus the final distance (push)."""
+        when given) or minus the final distance (push; along the push line from the good
+        stop point when given)."""
         return _SCORES[self.task](self)
 
     def to_dict(self) -> dict[str, Any]:
@@ -126,9 +137,7 @@ def _push_score(o: ClipOutcome) -> float:
     d = float(o.final_distance)
     if o.final_overshoot is None or o.expected_overshoot is None:
         return -d
-    along = float(o.final_overshoot)
-    lateral_sq = max(0.0, d * d - along * along)
-    return -math.sqrt(lateral_sq + (along - float(o.expected_overshoot)) ** 2)
+    return -abs(float(o.final_overshoot) - float(o.expected_overshoot))
 
 
 _CHECKS: dict[Task, Callable[[ClipOutcome], None]] = {"wipe": _check_wipe, "push": _check_push}

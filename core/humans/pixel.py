@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.humans.base import FeedbackTeacher, PreferenceAnswer, PreferenceTeacher
-from core.humans.outcomes import ClipOutcome, StepOutcome
+from core.humans.outcomes import PUSH_GOOD_STOP, ClipOutcome, StepOutcome
 from core.humans.registry import make_feedback_teacher, make_preference_teacher
 from core.types import Task, check_task
 
@@ -44,8 +44,6 @@ CUBE_SIZE_M = 0.05
 NOT_IN_VIEW_M = 0.2
 """How far from the target a cube counts while it is outside the push inset (which
 shows about 0.16 m either side of the target)."""
-GOOD_PUSH_OVERSHOOT_M = 0.0024
-"""Where a good push stops: just past the target's centre (m), as the task's own rule."""
 HOVER_FIRST_N = 6.0
 HOVER_N_PER_PX = 1.1
 """A hovering sponge's press error beyond the whole aim (N): HOVER_FIRST_N once any desk
@@ -321,7 +319,7 @@ def read_push(frames: Frames) -> ClipOutcome:
         final_distance=distance,
         frame_scores=scores,
         final_overshoot=along,
-        expected_overshoot=GOOD_PUSH_OVERSHOOT_M,
+        expected_overshoot=PUSH_GOOD_STOP,
     )
 
 

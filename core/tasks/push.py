@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from core.envs import PushEnv
-from core.humans.outcomes import ClipOutcome
+from core.humans.outcomes import PUSH_GOOD_STOP, ClipOutcome
 from core.sim.params import check_cube_mass
 from core.sim.scene import Scene
 from core.tasks.candidates import cube_masses
@@ -21,13 +21,6 @@ PUSH_REST_TOOL_STEP = 2.5e-4
 """... the tool moving less than this per tick (m, 5 mm/s)..."""
 PUSH_REST_CUBE_STEP = 1e-4
 """... and the cube less than this per tick (m, 2 mm/s)."""
-PUSH_EXPECTED_OVERSHOOT = 0.0024
-"""Where a push with the *true* mass stops, along the push line past the target (m):
-π_actual's true-mass clips overshoot by 2.4 mm on average (truths 0.15..0.95 kg, clip
-seeds 500..507: -0.8 to 6.2 mm). The visible-outcome score measures the cube's final
-offset from this point, not from the target: scored by the plain distance, the
-slightly short pushes of a too-light belief won and the teacher preferred masses
-0.042 kg too light on average."""
 
 
 def contact_force(scene: Scene) -> float:
@@ -82,7 +75,7 @@ class PushClipMeter:
             final_distance=self.distance,
             frame_scores=tuple(self.per_tick),
             final_overshoot=self.overshoot,
-            expected_overshoot=PUSH_EXPECTED_OVERSHOOT,
+            expected_overshoot=PUSH_GOOD_STOP,
         )
 
 
@@ -96,7 +89,8 @@ PUSH = TaskSpec(
     slice_fields=("tool_pos", "force", "x0", "cube_xy"),
     distance_key="cube_distance",
     texts=TaskTexts(
-        preference_question="Which arm pushes the cube closest to the green target?",
+        preference_question="Which arm stops the cube closest to the green target, neither "
+        "short of it nor past it?",
         feedback_question="Is this move a good next step?",
         instructions="The robot pushes a cube towards a green target on the desk (the "
         "close-up at the top left shows both from above). A good push leaves the cube "

@@ -17,6 +17,7 @@ import pytest
 
 from core.clips import PreferenceCamera, PreferenceRun, run_preference_clip
 from core.envs import PUSH_SUCCESS_DISTANCE, PushEnv, TaskEnv, WipeEnv
+from core.humans.outcomes import PUSH_GOOD_STOP
 from core.policy.controller import ExpertController
 from core.render.encode import Clip
 from core.render.renderer import ClipRenderer
@@ -107,11 +108,10 @@ def test_push_clips_report_the_cube_distance(renderer: ClipRenderer, push_env: P
         assert o.contact_in_band_fraction is None
         assert o.frame_scores is not None and len(o.frame_scores) == run.ticks == 8
         assert o.frame_scores[-1] == -o.final_distance
-        # Scored from where a true-mass push stops (2.4 mm past the target on the line).
-        assert o.final_overshoot is not None and o.expected_overshoot == 0.0024
-        lateral_sq = o.final_distance**2 - o.final_overshoot**2
-        expected = -((max(lateral_sq, 0.0) + (o.final_overshoot - 0.0024) ** 2) ** 0.5)
-        assert o.score == pytest.approx(expected)
+        # Scored along the push line from the good stop point, a sideways miss aside.
+        assert o.final_overshoot is not None and o.expected_overshoot == PUSH_GOOD_STOP
+        assert abs(o.final_overshoot) <= o.final_distance + 1e-12
+        assert o.score == pytest.approx(-abs(o.final_overshoot - PUSH_GOOD_STOP))
         assert clip.n_frames == run.ticks + 1
 
 
