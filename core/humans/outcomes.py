@@ -15,14 +15,15 @@ from core.types import Task, check_task
 
 FORCE_DEVIATION_WEIGHT = 0.1
 """Weight of the press-force deviation in a wipe clip's score (see `ClipOutcome`)."""
-PUSH_GOOD_STOP = 0.0032
+PUSH_GOOD_STOP = 0.005
 """Where a good push leaves the cube: this far past the target along the push line (m).
-The visible-outcome score of a push is the cube's distance from this point along the
-line, calibrated so that the clip run with the true mass scores best in expectation:
-on tuning seed 1 (`coachlab experiment teacher-bias --seed 1`, 10 truths, 16 clip
-seeds) 3.2 mm zeroes the mean bias. π_actual's true-mass pushes stop 2.3 mm past on
-average there; the extra 0.9 mm offsets the wider spread of too-heavy beliefs' pushes,
-which a mean distance penalises more than too-light ones' (docs/learning.md)."""
+A push clip's visible-outcome score is the cube's final distance from this point,
+calibrated so that the clip run with the true mass scores best in expectation: on
+tuning seed 1's worlds (10 truths, 16 clip seeds each) 5 mm zeroes the mean bias of
+`coachlab experiment teacher-bias`. π_actual's true-mass pushes stop 2.3 mm past the
+target on average there; the rest offsets the wider spread, along and sideways, of
+too-heavy beliefs' pushes, which a mean distance penalises more than too-light ones'
+(docs/learning.md)."""
 
 
 @dataclass(frozen=True)
@@ -32,11 +33,8 @@ class ClipOutcome:
     Wipe clips are judged by `contact_in_band_fraction`, the fraction of time the
     sponge touches the desk with a force in [1 N, 60 N]; push clips by
     `final_distance`, the final cube-to-target distance in metres, or, when
-    `final_overshoot` and `expected_overshoot` are given, by how far short of or past
-    the good stop point (`PUSH_GOOD_STOP`) the cube rests along the push line: what
-    tells a viewer the push was too soft or too hard. (A sideways miss is the steering's
-    error, not the mass's, and scoring it too biased the teacher toward light masses,
-    whose shorter pushes drift less.) `frame_scores`
+    `final_overshoot` and `expected_overshoot` are given, the cube's distance from the
+    good stop point on the push line (`PUSH_GOOD_STOP`). `frame_scores`
     optionally splits the score over frames (e.g. in-band indicator / T), which
     lets a myopic teacher (B-Pref γ < 1) weight the end of the clip more.
 
@@ -60,7 +58,7 @@ class ClipOutcome:
     negative: stopped short), what a viewer sees of an over- or under-push."""
     expected_overshoot: float | None = None
     """Push (optional): where a good push stops along the push line (m, `PUSH_GOOD_STOP`);
-    with `final_overshoot` the score is the distance from that point along the line."""
+    with `final_overshoot` the score is the distance from that point, not the target."""
 
     def __post_init__(self) -> None:
         _CHECKS[check_task(self.task)](self)
@@ -77,8 +75,8 @@ class ClipOutcome:
     @property
     def score(self) -> float:
         """Higher is better: the in-band fraction (wipe, minus the weighted force deviation
-        when given) or minus the final distance (push; along the push line from the good
-        stop point when given)."""
+        when given) or minus the final distance (push; from the good stop point when
+        given)."""
         return _SCORES[self.task](self)
 
     def to_dict(self) -> dict[str, Any]:
@@ -137,7 +135,9 @@ def _push_score(o: ClipOutcome) -> float:
     d = float(o.final_distance)
     if o.final_overshoot is None or o.expected_overshoot is None:
         return -d
-    return -abs(float(o.final_overshoot) - float(o.expected_overshoot))
+    along = float(o.final_overshoot)
+    lateral_sq = max(0.0, d * d - along * along)
+    return -math.sqrt(lateral_sq + (along - float(o.expected_overshoot)) ** 2)
 
 
 _CHECKS: dict[Task, Callable[[ClipOutcome], None]] = {"wipe": _check_wipe, "push": _check_push}

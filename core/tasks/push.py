@@ -89,8 +89,7 @@ PUSH = TaskSpec(
     slice_fields=("tool_pos", "force", "x0", "cube_xy"),
     distance_key="cube_distance",
     texts=TaskTexts(
-        preference_question="Which arm stops the cube closest to the green target, neither "
-        "short of it nor past it?",
+        preference_question="Which arm pushes the cube closest to the green target?",
         feedback_question="Is this move a good next step?",
         instructions="The robot pushes a cube towards a green target on the desk (the "
         "close-up at the top left shows both from above). A good push leaves the cube "

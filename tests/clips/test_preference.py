@@ -108,10 +108,11 @@ def test_push_clips_report_the_cube_distance(renderer: ClipRenderer, push_env: P
         assert o.contact_in_band_fraction is None
         assert o.frame_scores is not None and len(o.frame_scores) == run.ticks == 8
         assert o.frame_scores[-1] == -o.final_distance
-        # Scored along the push line from the good stop point, a sideways miss aside.
+        # Scored from the good stop point on the push line, not from the target.
         assert o.final_overshoot is not None and o.expected_overshoot == PUSH_GOOD_STOP
-        assert abs(o.final_overshoot) <= o.final_distance + 1e-12
-        assert o.score == pytest.approx(-abs(o.final_overshoot - PUSH_GOOD_STOP))
+        lateral_sq = o.final_distance**2 - o.final_overshoot**2
+        expected = -((max(lateral_sq, 0.0) + (o.final_overshoot - PUSH_GOOD_STOP) ** 2) ** 0.5)
+        assert o.score == pytest.approx(expected)
         assert clip.n_frames == run.ticks + 1
 
 

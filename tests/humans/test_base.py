@@ -45,13 +45,14 @@ def test_inconsistent_answers_are_rejected(kind: str, choice: int | None) -> Non
 def test_clip_scores_are_higher_for_better_clips() -> None:
     assert ClipOutcome("wipe", contact_in_band_fraction=0.7).score == 0.7
     assert ClipOutcome("push", final_distance=0.02).score == -0.02
-    # With the push line known: how far short of or past the good stop point, sideways
-    # misses aside, so 5 mm past it beats 8 mm short of it whatever the lateral offset.
-    past = ClipOutcome("push", final_distance=0.03, final_overshoot=0.008, expected_overshoot=0.003)
-    short = ClipOutcome(
-        "push", final_distance=0.008, final_overshoot=-0.005, expected_overshoot=0.003
+    # With the push line known: the distance from the good stop point, not the target,
+    # so a push resting 3 mm past it (4 mm sideways) beats one resting on the target.
+    past = ClipOutcome(
+        "push", final_distance=0.0089, final_overshoot=0.008, expected_overshoot=0.005
     )
-    assert past.score == pytest.approx(-0.005) and short.score == pytest.approx(-0.008)
+    on = ClipOutcome("push", final_distance=0.0, final_overshoot=0.0, expected_overshoot=0.005)
+    assert past.score == pytest.approx(-((0.0089**2 - 0.008**2 + 0.003**2) ** 0.5))
+    assert on.score == pytest.approx(-0.005) and past.score > on.score
     with pytest.raises(ValueError, match=r"got 1\.5"):
         ClipOutcome("wipe", contact_in_band_fraction=1.5)
     with pytest.raises(ValueError, match="None"):
