@@ -15,15 +15,15 @@ from core.types import Task, check_task
 
 FORCE_DEVIATION_WEIGHT = 0.1
 """Weight of the press-force deviation in a wipe clip's score (see `ClipOutcome`)."""
-PUSH_GOOD_STOP = 0.005
+PUSH_GOOD_STOP = 0.0064
 """Where a good push leaves the cube: this far past the target along the push line (m).
 A push clip's visible-outcome score is the cube's final distance from this point,
 calibrated so that the clip run with the true mass scores best in expectation: on
-tuning seed 1's worlds (10 truths, 16 clip seeds each) 5 mm zeroes the mean bias of
-`coachlab experiment teacher-bias`. π_actual's true-mass pushes stop 2.3 mm past the
-target on average there; the rest offsets the wider spread, along and sideways, of
-too-heavy beliefs' pushes, which a mean distance penalises more than too-light ones'
-(docs/learning.md)."""
+tuning seed 1's worlds only (30 truths, 16 clip seeds each, π_actual) 6.4 mm zeroes the
+mean bias that `coachlab experiment teacher-bias` measures. π_actual's true-mass pushes
+stop 0.9 mm past the target on average there (−2.5 to +3.4 mm); the rest offsets the
+wider spread, along the line and sideways, of too-heavy beliefs' pushes, which a mean
+distance penalises more than too-light ones' (docs/learning.md)."""
 
 
 @dataclass(frozen=True)
