@@ -23,7 +23,14 @@ from core.policy.learned import load_controller
 from core.pretrain_cli import prior_phi
 from core.sysid.checkpoints import load_osi, load_si
 from core.sysid.models import READOUT, OSIModel, Pooling, SIModel, anchored_estimate
-from core.sysid.slices import candidate_targets, collect_si_dataset, rollout_slices, slice_dim
+from core.sysid.slices import (
+    HELDOUT_ROLLOUTS,
+    PROBE_ROLLOUTS,
+    candidate_targets,
+    collect_si_dataset,
+    rollout_slices,
+    slice_dim,
+)
 from core.sysid.training import PretrainConfig, pretrain_osi, pretrain_si
 from core.tasks import candidates_for
 from core.tasks.candidates import CandidateSet
@@ -72,10 +79,6 @@ def experiment_models(
     return SysidModels(t, c, ExpertController(), si, osi, "quick: trained on the fly, expert clips")
 
 
-HELDOUT_ROLLOUTS = 2
-"""Fresh rollouts of a session's world (new seeds) that the fine-tuned SI is scored on."""
-
-
 def draw_truths(candidates: CandidateSet, n: int, rng: np.random.Generator) -> list[float]:
     """n true φ drawn uniformly from the continuous range Φ covers (not from Φ itself)."""
     lo, hi = float(candidates.values[0]), float(candidates.values[-1])
@@ -100,12 +103,14 @@ class SessionWorld:
 def make_world(
     env: TaskEnv, models: SysidModels, phi: float, rng: np.random.Generator
 ) -> SessionWorld:
-    """Roll out the controller believing the prior in the world φ: once for the session's
-    own slices, `HELDOUT_ROLLOUTS` times more (fresh seeds) for held-out scoring."""
+    """Roll out the controller believing the prior in the world φ: `PROBE_ROLLOUTS` times
+    for the session's own slices (the probe, as a study session's), `HELDOUT_ROLLOUTS`
+    times more (fresh seeds) for held-out scoring."""
     prior = prior_phi(models.candidates)
-    seeds = [int(rng.integers(2**31)) for _ in range(1 + HELDOUT_ROLLOUTS)]
+    seeds = [int(rng.integers(2**31)) for _ in range(PROBE_ROLLOUTS + HELDOUT_ROLLOUTS)]
     runs = [rollout_slices(env, models.controller, phi, prior, s) for s in seeds]
-    own, held = runs[0], np.concatenate(runs[1:])
+    own = np.concatenate(runs[:PROBE_ROLLOUTS])
+    held = np.concatenate(runs[PROBE_ROLLOUTS:])
     c, si = models.candidates, models.si
     return SessionWorld(
         phi,

@@ -96,6 +96,31 @@ def rollout_slices(
     return make_slices(np.array(states), np.array(actions), h)
 
 
+PROBE_ROLLOUTS = 3
+"""Whole episodes of a session's world (the controller believing the prior) whose slices
+SI reads and Eq 2/3 fine-tunes on: the session's probe. One episode shows one layout,
+and fine-tuning on it did not carry to fresh rollouts: on heavy cubes the probe's belief
+sat on the right candidate after ten answers while fresh rollouts of the same world were
+read 0.1-0.2 kg light. Tuning seed 1 (Fig 5's protocol, 40 sessions a task, perfect
+teacher), held-out error after 10 / 30 answers with 1 and 3 episodes: cube mass 0.042 /
+0.035 and 0.031 / 0.025 kg, desk height 2.2 / 1.7 and 1.7 / 1.7 mm (docs/learning.md)."""
+HELDOUT_ROLLOUTS = 2
+"""Fresh rollouts of a session's world (other seeds) that the fine-tuned SI is scored on."""
+
+
+def probe_seeds(session_seed: int) -> list[int]:
+    """The probe's episode seeds: the session's own seed, then ones drawn from it."""
+    more = np.random.default_rng([session_seed, 13]).integers(2**31 - 1, size=PROBE_ROLLOUTS - 1)
+    return [session_seed, *(int(s) for s in more)]
+
+
+def heldout_seeds(session_seed: int, rollouts: int = HELDOUT_ROLLOUTS) -> list[int]:
+    """Held-out rollout seeds drawn from the session's seed, never one of the probe's."""
+    probe = set(probe_seeds(session_seed))
+    seeds = np.random.default_rng([session_seed, 11]).integers(2**31 - 1, size=rollouts)
+    return [int(s) for s in seeds if int(s) not in probe]
+
+
 def candidate_targets(candidates: CandidateSet, phi: FloatArray) -> FloatArray:
     """SI's training target for continuous φ: the two candidates around each φ, weighted
     by linear interpolation (N, K), so the target's mean over Φ is φ itself. A φ on a

@@ -1,6 +1,6 @@
 """A study's SI scored on fresh rollouts of each session's world: the held-out figure.
 
-The server scores every answer on the session's own slices (its probe rollout, the
+The server scores every answer on the session's own slices (its probe rollouts, the
 slices Eq 2/3 are applied to), which is what the dashboard plots. docs/learning.md's
 headline is the error on rollouts SI was never tuned on; this rolls each preference
 session's world out again (its hidden true φ, the controller believing the middle of
@@ -20,7 +20,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, undefer
 
 from core.sysid.models import anchored_estimate
-from core.sysid.slices import rollout_slices
+from core.sysid.slices import HELDOUT_ROLLOUTS, heldout_seeds, rollout_slices
 from core.tasks import make_env
 from core.types import check_task
 from server.models import ModelVersion, StudySession
@@ -29,14 +29,7 @@ from server.services.studies import existing_study, study_config
 from server.services.sysid_updates import session_candidates, si_from_bytes
 from server.statuses import ModelKind
 
-HELDOUT_ROLLOUTS = 2
-"""Fresh rollouts per session, as core's experiments (`sysid_common.HELDOUT_ROLLOUTS`)."""
-
-
-def heldout_seeds(session_seed: int, rollouts: int) -> list[int]:
-    """Rollout seeds drawn from the session's seed, never the probe's own seed."""
-    seeds = np.random.default_rng([session_seed, 11]).integers(2**31 - 1, size=rollouts)
-    return [int(s) for s in seeds if int(s) != session_seed]
+__all__ = ["HELDOUT_ROLLOUTS", "heldout_seeds", "session_heldout", "study_heldout"]
 
 
 def session_heldout(

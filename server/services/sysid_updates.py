@@ -19,7 +19,7 @@ from core.humans.base import PreferenceAnswer
 from core.sysid.finetune import apply_preference
 from core.sysid.models import READOUT, SIModel, anchored_estimate, pool_slices
 from core.sysid.queries import AnswerModelFit, select_query
-from core.sysid.slices import slice_dim
+from core.sysid.slices import probe_seeds, slice_dim
 from core.tasks.candidates import CandidateSet
 from core.types import check_task
 from server.models import Answer, Clip, Job, ModelVersion, Query, StudySession, utcnow
@@ -314,12 +314,17 @@ def _first_version(
     assert session.true_phi is not None
     task = check_task(study_config(session.study).task)
     cands = session_candidates(session)
-    # The session's own slices: one whole episode in the true env, the controller
-    # believing the prior (the middle of Φ), as Fig 5's sessions (core.sysid.slices.
-    # rollout_slices). A clip-length probe sees mostly the approach, not the contact
-    # that tells desk heights apart, and its estimate drifts.
+    # The session's own slices: PROBE_ROLLOUTS whole episodes in the true env, the
+    # controller believing the prior (the middle of Φ), as Fig 5's sessions (core.sysid.
+    # slices). A clip-length probe sees mostly the approach, not the contact that tells
+    # desk heights apart, and one episode's layout alone does not carry to fresh ones.
     middle = float(cands.values[len(cands) // 2])
-    probe = probe_rollout(task, session.true_phi, middle, session.seed, None)
+    probe = np.concatenate(
+        [
+            probe_rollout(task, session.true_phi, middle, seed, None)
+            for seed in probe_seeds(session.seed)
+        ]
+    )
     session.probe_slices = npy_bytes(probe)
     model, label = initial_si_model(task, len(cands), probe, session.seed, settings)
     label = start_model(model, label, study_config(session.study))

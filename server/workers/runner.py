@@ -240,13 +240,19 @@ class SysidRole(UpdateRole):
                 true_phi, seed, cfg = s.true_phi, s.seed, study_config(s.study)
         if true_phi is None:
             return
+        from core.sysid.slices import PROBE_ROLLOUTS, probe_seeds
+
         values = candidate_values(cfg)
         # The arguments `sysid_updates._first_version` asks with (the middle of Φ).
-        args = (cfg.task, true_phi, float(values[len(values) // 2]), seed, None)
-        if args not in self._probes:
-            if len(self._probes) >= 8:
-                self._probes.clear()
-            self._probes[args] = self._rollout(*args)
+        wanted = [
+            (cfg.task, true_phi, float(values[len(values) // 2]), probe_seed, None)
+            for probe_seed in probe_seeds(seed)
+        ]
+        if len(self._probes) + PROBE_ROLLOUTS > 8 and wanted[0] not in self._probes:
+            self._probes.clear()  # stale sessions' episodes; keep one session's together
+        for args in wanted:
+            if args not in self._probes:
+                self._probes[args] = self._rollout(*args)
 
     def _probe_rollout(
         self, task: str, phi: float, belief: float, seed: int, ticks: int | None

@@ -13,6 +13,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from coachlab.cli import main
 from core.policy.learned import load_or_expert
+from core.sysid.slices import probe_seeds
 from server.models import StudySession
 from server.services.blobs import npy_load
 from server.services.heldout import heldout_seeds, study_heldout
@@ -62,7 +63,7 @@ def test_a_study_is_scored_on_rollouts_it_never_saw(
         assert report["mean"][part] == row[part]
     # Held-out means other seeds than the probe's, so other slices than SI's own.
     seeds = heldout_seeds(own_seed, 3)
-    assert own_seed not in seeds and len(set(seeds)) == len(seeds)
+    assert not set(seeds) & set(probe_seeds(own_seed)) and len(set(seeds)) == len(seeds)
     assert row["start"]["heldout"] != row["start"]["own"] or own.size == 0
 
 
