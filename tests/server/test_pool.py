@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
+from core.sysid.slices import PROBE_ROLLOUTS
 from server.models import StudySession
 from server.services import jobs
 from server.services.blobs import npy_bytes
@@ -104,8 +106,8 @@ def test_a_first_versions_probe_rollout_runs_before_its_transaction(
     w._setup()
     role: Any = w.role
     role._prepare_probe()  # the next job is the pooled session's first version
-    assert len(role._probes) == 1
-    made = next(iter(role._probes.values()))
+    assert len(role._probes) == PROBE_ROLLOUTS  # its episodes, one per probe seed
+    made = np.concatenate(list(role._probes.values()))
     assert w.run_once() and role._probes == {}  # taken by the update, not rolled out again
     with factory() as db:
         (s,) = db.scalars(select(StudySession)).all()
