@@ -317,7 +317,7 @@ def _first_version(
     # The session's own slices: PROBE_ROLLOUTS whole episodes in the true env, the
     # controller believing the prior (the middle of Φ), as Fig 5's sessions (core.sysid.
     # slices). A clip-length probe sees mostly the approach, not the contact that tells
-    # desk heights apart, and one episode's layout alone does not carry to fresh ones.
+    # desk heights apart, and its estimate drifts.
     middle = float(cands.values[len(cands) // 2])
     probe = np.concatenate(
         [
