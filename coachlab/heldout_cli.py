@@ -13,7 +13,7 @@ import argparse
 import json
 from pathlib import Path
 
-from server.services.heldout import HELDOUT_ROLLOUTS
+from core.sysid.slices import HELDOUT_ROLLOUTS
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -29,8 +29,6 @@ from server.services.studies import existing_study, study_config
 from server.services.sysid_updates import session_candidates, si_from_bytes
 from server.statuses import ModelKind
 
-__all__ = ["HELDOUT_ROLLOUTS", "heldout_seeds", "session_heldout", "study_heldout"]
-
 
 def session_heldout(
     db: Session, session: StudySession, controller: Any, env: Any, rollouts: int

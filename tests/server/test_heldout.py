@@ -13,10 +13,10 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from coachlab.cli import main
 from core.policy.learned import load_or_expert
-from core.sysid.slices import probe_seeds
+from core.sysid.slices import heldout_seeds, probe_seeds
 from server.models import StudySession
 from server.services.blobs import npy_load
-from server.services.heldout import heldout_seeds, study_heldout
+from server.services.heldout import study_heldout
 from server.settings import Settings
 from tests.support.server import Workers, join, next_query, preference_study
 
