@@ -431,6 +431,13 @@ class StudyConfig(Strict):
     # default stays 'belief' (docs/learning.md, "Which candidates to ask about").
     sampling: Sampling = "belief"
     si_lr: float = Field(default=_SI.lr, gt=0, le=10)
+    si_bias_lr: float | None = Field(
+        default=_SI.bias_lr,
+        gt=0,
+        le=100,
+        description="Step size of SI's output bias (null: si_lr), as in the experiments "
+        "(core.sysid.config.FinetuneConfig.bias_lr)",
+    )
     si_max_grad_norm: float | None = Field(
         default=_SI.max_grad_norm,
         gt=0,

@@ -194,6 +194,7 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
         "num_shown": cfg.num_shown,
         "p": cfg.p,
         "lr": cfg.lr,
+        "bias_lr": cfg.bias_lr,
         "max_grad_norm": cfg.max_grad_norm,
         "loss": cfg.loss,
         "over_shown": cfg.over_shown,

@@ -25,6 +25,16 @@ class FinetuneConfig:
     steps over before): lr 0.02 / 0.05 / 0.1 / 0.2 gave cube mass 0.79 / 0.63 / 0.58 /
     0.59 and desk height 0.77 / 0.58 / 0.48 / -; moving only the output layer ('head')
     0.98 (lr 0.05) and 0.91 (lr 0.2) on cube mass."""
+    bias_lr: float | None = 3.0
+    """Step size of SI's output bias (None: `lr`), one log-offset per candidate: the part
+    of SI that shifts the belief alike on every slice, so what it learns from an answer
+    carries to fresh rollouts of the same world, where the trunk's change fits the
+    session's own slices. Tuned on seed 1 (Fig 5's protocol, cube mass, 20 sessions,
+    held-out error after 30 answers; the gradient bound covers both step sizes): bias
+    lr 0.1 (= `lr`) / 3 / 10 gave 0.036 / 0.026 / 0.022 kg with the perfect teacher and
+    belief queries, 0.035 / 0.023 / 0.022 with infogain queries, 0.042 / 0.030 / 0.036
+    with a 25 %-wrong teacher; desk height 1.8 mm for 0.1 and 3 alike. Moving the bias
+    alone (lr 0.5 / 1 / 2: 0.044 / 0.039 / 0.038 kg) is slower than moving everything."""
     loss: FinetuneLoss = "soft"
     """'soft' (Eq 2/3) or 'ce' (the standard cross-entropy ablation)."""
     max_grad_norm: float | None = 1.0
@@ -63,6 +73,8 @@ class FinetuneConfig:
             raise ValueError(f"encourage percentage p must be in [0, 1], got {self.p}")
         if not self.lr > 0.0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.bias_lr is not None and not self.bias_lr > 0.0:
+            raise ValueError(f"bias_lr must be > 0 or None, got {self.bias_lr}")
         if self.max_grad_norm is not None and not self.max_grad_norm > 0.0:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {self.max_grad_norm}")
         if self.loss not in ("soft", "ce"):

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
@@ -36,12 +37,19 @@ from core.types import FloatArray
 
 
 def finetune_optimizer(
-    model: SIModel, lr: float, trainable: Trainable = "all"
+    model: SIModel, lr: float, trainable: Trainable = "all", bias_lr: float | None = None
 ) -> torch.optim.Optimizer:
     """Plain SGD over SI's weights (or only its output layer): stateless, so a server can
-    rebuild it per answer."""
-    params = model.head.parameters() if trainable == "head" else model.parameters()
-    return torch.optim.SGD(params, lr=lr)
+    rebuild it per answer. `bias_lr` (None: `lr`) is the step size of the output layer's
+    bias, the one log-offset per candidate that shifts the belief alike on every slice
+    (`FinetuneConfig.bias_lr`)."""
+    params = list(model.head.parameters() if trainable == "head" else model.parameters())
+    if bias_lr is None:
+        return torch.optim.SGD(params, lr=lr)
+    bias = model.head.bias
+    rest = [q for q in params if q is not bias]
+    groups: list[dict[str, Any]] = [{"params": rest}, {"params": [bias], "lr": bias_lr}]
+    return torch.optim.SGD(groups, lr=lr)
 
 
 def apply_preference(
@@ -53,6 +61,7 @@ def apply_preference(
     loss: FinetuneLoss = "soft",
     p: float = 0.25,
     lr: float = 0.1,
+    bias_lr: float | None = None,
     optimizer: torch.optim.Optimizer | None = None,
     max_grad_norm: float | None = None,
     over_shown: bool = True,
@@ -86,7 +95,7 @@ def apply_preference(
             f"the answer picks clip {answer.choice}, but only {n} clips were shown "
             f"(candidates {list(shown)})"
         )
-    opt = optimizer if optimizer is not None else finetune_optimizer(model, lr)
+    opt = optimizer if optimizer is not None else finetune_optimizer(model, lr, bias_lr=bias_lr)
     return finetune_step(
         model,
         opt,
@@ -164,7 +173,9 @@ class PreferenceSession:
                 f"cannot show {self.cfg.num_shown} distinct candidates out of "
                 f"{len(self.candidates)}"
             )
-        self._optimizer = finetune_optimizer(self.model, self.cfg.lr, self.cfg.trainable)
+        self._optimizer = finetune_optimizer(
+            self.model, self.cfg.lr, self.cfg.trainable, self.cfg.bias_lr
+        )
         # The start model's read-out, which every later estimate is anchored on.
         self.prior = self.model.readout(self.slices, self.candidates)
 

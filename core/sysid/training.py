@@ -213,7 +213,9 @@ def finetune_step(
     if max_grad_norm is not None:
         if not max_grad_norm > 0.0:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}")
-        torch.nn.utils.clip_grad_norm_(model.parameters(), max_grad_norm)
+        # Only what this optimiser moves counts toward the bound.
+        moved = [q for group in optimizer.param_groups for q in group["params"]]
+        torch.nn.utils.clip_grad_norm_(moved, max_grad_norm)
     optimizer.step()
     model.eval()
     return float(value.detach())

@@ -398,6 +398,7 @@ def _fine_tune(
         loss=cfg.loss,
         p=cfg.p,
         lr=cfg.si_lr,
+        bias_lr=cfg.si_bias_lr,
         max_grad_norm=cfg.si_max_grad_norm,
     )
 

@@ -130,6 +130,44 @@ def test_max_grad_norm_bounds_one_answers_step() -> None:
         apply_preference(model(), X, [1, 3], PreferenceAnswer.choose(1), max_grad_norm=0.0)
 
 
+def test_the_output_bias_takes_its_own_step() -> None:
+    """`bias_lr` scales the output bias's step alone; the other weights move as with `lr`."""
+
+    def deltas(bias_lr: float | None) -> tuple[torch.Tensor, torch.Tensor]:
+        m = model()
+        b0 = m.head.bias.detach().clone()
+        w0 = torch.cat(
+            [q.detach().flatten().clone() for n, q in m.named_parameters() if n != "head.bias"]
+        )
+        apply_preference(m, X, [1, 3], PreferenceAnswer.choose(1), lr=0.01, bias_lr=bias_lr)
+        w1 = torch.cat([q.detach().flatten() for n, q in m.named_parameters() if n != "head.bias"])
+        return m.head.bias.detach() - b0, w1 - w0
+
+    (db_plain, dw_plain), (db_own, dw_own) = deltas(None), deltas(1.0)
+    assert float(db_plain.abs().max()) > 0
+    assert torch.allclose(dw_own, dw_plain)
+    assert torch.allclose(db_own, 100 * db_plain, rtol=1e-3, atol=1e-6)
+    with pytest.raises(ValueError, match=r"bias_lr.*-1"):
+        FinetuneConfig(bias_lr=-1.0)
+
+
+def test_a_bias_step_shifts_the_belief_alike_on_slices_it_never_saw() -> None:
+    """What the output bias learns from one world's slices carries to fresh ones: the
+    log-linear read of any slices moves by the same log-offset per candidate."""
+    fresh = np.random.default_rng(1).normal(size=(9, 4))
+    c = candidates_for("wipe")
+    torch.manual_seed(0)
+    m5 = SIModel(4, len(c), hidden=(8,))
+    before = np.log(m5.readout(fresh, c))
+    b0 = m5.head.bias.detach().clone()
+    apply_preference(m5, X, [1, 3], PreferenceAnswer.choose(1), lr=1e-12, bias_lr=1.0)
+    shift = (m5.head.bias.detach() - b0).double().numpy()
+    after = np.log(m5.readout(fresh, c))
+    moved = after - before
+    assert np.abs(shift).max() > 1e-3
+    np.testing.assert_allclose(moved - moved.mean(), shift - shift.mean(), atol=1e-5)
+
+
 def _bimodal_model() -> tuple[SIModel, torch.Tensor]:
     """A small SI whose belief over the cube masses peaks at 0.5 and 0.9 kg."""
     from core.sysid.training import PretrainConfig, pretrain_si

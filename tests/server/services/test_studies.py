@@ -21,11 +21,20 @@ def test_study_defaults_are_cores() -> None:
     # COACH: core's pick of variant, with that variant's α (null here) and core's λ.
     assert (cfg.coach_variant, cfg.coach_alpha) == (DEFAULT_ONLINE_VARIANT, None)
     assert cfg.coach_trace_decay == coach.trace_decay
-    assert (cfg.n_way, cfg.p, cfg.loss, cfg.si_lr, cfg.si_max_grad_norm, cfg.clip_ticks) == (
+    assert (
+        cfg.n_way,
+        cfg.p,
+        cfg.loss,
+        cfg.si_lr,
+        cfg.si_bias_lr,
+        cfg.si_max_grad_norm,
+        cfg.clip_ticks,
+    ) == (
         si.num_shown,
         si.p,
         si.loss,
         si.lr,
+        si.bias_lr,
         si.max_grad_norm,
         si.clip_ticks,
     )
