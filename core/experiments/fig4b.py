@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 from contextlib import ExitStack
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,8 @@ from core.tasks import make_env
 
 DEFAULT_TEACHER = "perfect"
 METHODS = ("osi", "ours", "ours_ce")
+SESSION_CONFIG = FinetuneConfig(sampling="belief")
+"""Alg 2's settings for both losses (`ours` soft, `ours_ce` CE): the defaults, belief queries."""
 
 
 def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[str, Any]:
@@ -73,7 +76,7 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
                 per["osi"][f].append(v)
             osi_mean_pool.append(abs(models.osi.estimate(world.heldout, "mean") - phi))
             for key, loss in (("ours", "soft"), ("ours_ce", "ce")):
-                cfg = FinetuneConfig(loss=loss, sampling="belief")  # type: ignore[arg-type]
+                cfg = replace(SESSION_CONFIG, loss=loss)  # type: ignore[arg-type]
                 session = PreferenceSession(
                     copy.deepcopy(models.si), c, env, models.controller, phi, world.slices, cfg
                 )
@@ -129,6 +132,10 @@ def run(out: Path, quick: bool, seed: int, teacher: str | None = None) -> dict[s
         "teacher": spec,
         "heldout": "2 fresh rollouts of each session's world; abs_error is held-out",
         "models": models.source,
+        "lr": SESSION_CONFIG.lr,
+        "bias_lr": SESSION_CONFIG.bias_lr,
+        "max_grad_norm": SESSION_CONFIG.max_grad_norm,
+        "sampling": SESSION_CONFIG.sampling,
     }
     write_csv(
         out / "fig4b.csv",
