@@ -425,11 +425,12 @@ class StudyConfig(Strict):
     budget: int = Field(default=30, ge=1, le=2000, description="Queries per session")
     loss: FinetuneLoss = _SI.loss
     # Not core's 'uniform' (Alg 2 as written): mostly-wrong uniform pairs pull SI's mass
-    # away from the truth, so the experiments, and the server, draw pairs from the belief
-    # (docs/learning.md, "Candidate sampling"). 'infogain' (the tuple of largest expected
-    # information gain, core.sysid.queries) measured level with it overall, so the
-    # default stays 'belief' (docs/learning.md, "Which candidates to ask about").
-    sampling: Sampling = "belief"
+    # away from the truth (docs/learning.md, "Candidate sampling"). 'infogain' (the tuple
+    # of largest expected information gain, core.sysid.queries) reaches the floor in as
+    # few answers as 'belief' or fewer in every 2-way case of `coachlab experiment
+    # efficiency` (seeds 0 and 2) since the output bias takes its own step, and was ahead
+    # on tuning seed 1 too (docs/learning.md, "Which candidates to ask about").
+    sampling: Sampling = "infogain"
     si_lr: float = Field(default=_SI.lr, gt=0, le=10)
     si_bias_lr: float | None = Field(
         default=_SI.bias_lr,

@@ -38,7 +38,7 @@ def test_study_defaults_are_cores() -> None:
         si.max_grad_norm,
         si.clip_ticks,
     )
-    assert cfg.sampling == "belief" and si.sampling == "uniform"  # the one deliberate change
+    assert cfg.sampling == "infogain" and si.sampling == "uniform"  # the one deliberate change
 
 
 def test_episode_length_and_desk_fall_back_to_cores() -> None:
