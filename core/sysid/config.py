@@ -24,7 +24,8 @@ class FinetuneConfig:
     Tuned on seed 1 (20 sessions a task, perfect teacher, held-out error after 30
     steps over before): lr 0.02 / 0.05 / 0.1 / 0.2 gave cube mass 0.79 / 0.63 / 0.58 /
     0.59 and desk height 0.77 / 0.58 / 0.48 / -; moving only the output layer ('head')
-    0.98 (lr 0.05) and 0.91 (lr 0.2) on cube mass."""
+    0.98 (lr 0.05) and 0.91 (lr 0.2) on cube mass. (Measured before `bias_lr`, when the
+    gradient bound also counted the weights a 'head' step leaves alone.)"""
     bias_lr: float | None = 3.0
     """Step size of SI's output bias (None: `lr`), one log-offset per candidate: the part
     of SI that shifts the belief alike on every slice, so what it learns from an answer
