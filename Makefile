@@ -20,7 +20,7 @@ $(NODE_STAMP): package.json package-lock.json
 	npm ci --no-audit --no-fund
 	touch $(NODE_STAMP)
 
-serve: $(STAMP)
+serve: $(STAMP) $(NODE_STAMP)
 	$(BIN)/coachlab serve
 
 test: lint
@@ -55,7 +55,7 @@ lint: $(STAMP) $(NODE_STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 	$(BIN)/vulture
-	npx prettier --check server/web
+	npx prettier --check web
 
 # The benchmarks in bench/ (not installed: `coachlab bench` finds them next to core/ in
 # this checkout, which the editable install above points at).

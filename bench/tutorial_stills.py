@@ -3,7 +3,7 @@ task, filmed by the render workers' own pipeline (`PreferenceSimulator.film`, th
 pretrained π_actual, the server's frame size) and shipped as small JPEGs with the pages.
 
 Not a benchmark: rerun it when the clips' look changes (camera, overlays):
-    python -m bench.tutorial_stills [OUT_DIR]   (default server/web/img/tutorial)
+    python -m bench.tutorial_stills [OUT_DIR]   (default web/img/tutorial)
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from core.clips.simulators import PreferenceSimulator, worker_renderer
 from core.policy.learned import load_controller
 from core.types import Task
 
-OUT = Path(__file__).resolve().parents[1] / "server" / "web" / "img" / "tutorial"
+OUT = Path(__file__).resolve().parents[1] / "web" / "img" / "tutorial"
 WIDTH, HEIGHT = 320, 240
 """The server's clip size (server.settings: render_width, render_height)."""
 QUALITY = 82

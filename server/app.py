@@ -66,6 +66,7 @@ def create_app(
         SecurityHeaders,
         hsts_seconds=settings.hsts_seconds,
         frame_ancestors=tuple(settings.frame_ancestors),
+        script_hashes=tuple(pages.import_map_hashes()),
     )
 
     @app.exception_handler(RequestValidationError)
@@ -97,5 +98,9 @@ def create_app(
 
     app.include_router(api)
     app.include_router(pages.router)
+    # three.js first: in a checkout it lives in node_modules/, not under web/.
+    three = pages.three_dir()
+    if three is not None:
+        app.mount("/static/vendor/three", StaticFiles(directory=three), name="three")
     app.mount("/static", StaticFiles(directory=pages.WEB_DIR), name="static")
     return app

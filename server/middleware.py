@@ -22,7 +22,8 @@ CSP = (
     "font-src 'self'; object-src 'none'; base-uri 'none'; form-action 'self'; "
     "frame-ancestors 'none'"
 )
-"""For the pages in server/web/: ES modules from /static only, no inline or eval'd script.
+"""For the pages in web/: ES modules from /static only, no inline or eval'd script but the
+pages' import maps, allowed by their hashes (`SecurityHeaders(script_hashes=...)`).
 (Inline *style* attributes are allowed; they cannot run code.)"""
 
 FRAMED_PATHS = ("/join/",)
@@ -109,9 +110,14 @@ class SecurityHeaders:
     """nosniff, Referrer-Policy, X-Frame-Options and a CSP (not on /docs) on every response."""
 
     def __init__(
-        self, app: ASGIApp, hsts_seconds: int = 0, frame_ancestors: tuple[str, ...] = ()
+        self,
+        app: ASGIApp,
+        hsts_seconds: int = 0,
+        frame_ancestors: tuple[str, ...] = (),
+        script_hashes: tuple[str, ...] = (),
     ) -> None:
         self.app = app
+        csp = CSP.replace("script-src 'self'", " ".join(("script-src 'self'", *script_hashes)))
         base = [
             (b"x-content-type-options", b"nosniff"),
             (b"referrer-policy", b"no-referrer"),
@@ -122,10 +128,10 @@ class SecurityHeaders:
         if hsts_seconds > 0:
             base.append((b"strict-transport-security", f"max-age={hsts_seconds}".encode()))
         self.base = base
-        self.with_csp = [*base, (b"content-security-policy", CSP.encode())]
+        self.with_csp = [*base, (b"content-security-policy", csp.encode())]
         # Framed pages: the CSP names the allowed ancestors and X-Frame-Options goes
         # (it cannot list origins); everything else stays unframeable.
-        framed_csp = CSP.replace(
+        framed_csp = csp.replace(
             "frame-ancestors 'none'", "frame-ancestors " + " ".join(frame_ancestors)
         )
         self.framed = (

@@ -26,7 +26,7 @@ from tests.support.harness import free_port, serve_env, stop_process, wait_healt
 ROOT = Path(__file__).resolve().parents[1]
 TOKEN = "packaging-researcher-token-0123456789"
 PIP = (sys.executable, "-m", "pip")
-PACKAGES = ("coachlab", "core", "server")
+PACKAGES = ("coachlab", "core", "server", "web")
 """What the wheel installs ([tool.setuptools.packages.find] in pyproject.toml)."""
 
 pytestmark = pytest.mark.slow
@@ -34,7 +34,11 @@ pytestmark = pytest.mark.slow
 
 def _package_data() -> list[str]:
     """Every non-Python file the server needs at run time, as wheel member names."""
-    web = [p for p in (ROOT / "server" / "web").rglob("*") if p.is_file()]
+    web = [
+        p
+        for p in (ROOT / "web").rglob("*")
+        if p.is_file() and p.suffix not in (".py", ".pyc") and "__pycache__" not in p.parts
+    ]
     migrations = [
         p
         for p in (ROOT / "server" / "migrations").rglob("*")
@@ -48,8 +52,10 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Built from a copy of the sources: no build/ left over in the checkout (a stale
     # build/lib would ship files deleted since), and no two builds sharing one.
     src = tmp_path_factory.mktemp("src")
-    for name in ("pyproject.toml", "README.md"):
+    for name in ("pyproject.toml", "setup.py", "README.md"):
         shutil.copy2(ROOT / name, src / name)
+    # three.js as `npm ci` leaves it: setup.py copies it into the wheel.
+    shutil.copytree(ROOT / "node_modules" / "three", src / "node_modules" / "three")
     for package in PACKAGES:
         shutil.copytree(ROOT / package, src / package, ignore=shutil.ignore_patterns("__pycache__"))
     out = tmp_path_factory.mktemp("wheel")
@@ -95,8 +101,9 @@ def _clean_env(tmp: Path) -> dict[str, str]:
 def test_wheel_holds_the_pages_and_the_migration_template(wheel: Path) -> None:
     wanted = _package_data()
     assert "server/migrations/script.py.mako" in wanted
-    assert any(name.startswith("server/web/js/") for name in wanted)
+    assert any(name.startswith("web/js/") for name in wanted)
     names = set(zipfile.ZipFile(wheel).namelist())
+    assert {"web/vendor/three/three.module.js", "web/vendor/three/three.core.js"} <= names
     assert [n for n in wanted if n not in names] == []
     tops = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert tops == set(PACKAGES)
@@ -168,3 +175,7 @@ def test_installed_server_serves_the_pages(served: str) -> None:
             r = c.get(src)
             assert r.status_code == 200, src
             assert "javascript" in r.headers["content-type"], src
+        # three.js from the wheel's own copy (this server runs outside the checkout).
+        r = c.get("/static/vendor/three/three.module.js")
+        assert r.status_code == 200
+        assert "javascript" in r.headers["content-type"]

@@ -388,7 +388,7 @@ def test_pages_use_only_external_module_scripts(client: TestClient) -> None:
     inline event handlers; every script it names is served (as JavaScript, nosniff)."""
     import re
 
-    web = Path(__file__).resolve().parents[2] / "server" / "web"
+    web = Path(__file__).resolve().parents[2] / "web"
     for html in web.glob("*.html"):
         text = html.read_text()
         scripts = re.findall(r"<script\b([^>]*)>(.*?)</script>", text, flags=re.S | re.I)
