@@ -22,6 +22,8 @@ CURRENT_RGBA: Rgba = (1.0, 1.0, 1.0, 0.95)
 TARGET_RGBA: Rgba = (1.0, 0.60, 0.05, 0.95)
 ARROW_RGBA: Rgba = (1.0, 0.60, 0.05, 0.85)
 GOAL_RGBA: Rgba = (1.0, 0.15, 0.15, 0.9)
+DISC_HALF_HEIGHT = 0.0008
+"""Half the thickness of a disc marker (m)."""
 LIFT = 0.0015
 """Height of the cell tiles above the desk top (m): above z-fighting, below the sponge."""
 OUTLINE_WIDTH = 0.007
@@ -124,7 +126,7 @@ def add_disc(
     mujoco.mjv_initGeom(
         geom,
         mujoco.mjtGeom.mjGEOM_CYLINDER,
-        np.array([radius, 0.0008, 0.0]),
+        np.array([radius, DISC_HALF_HEIGHT, 0.0]),
         np.asarray(center, dtype=float),
         _IDENTITY,
         np.asarray(rgba, dtype=np.float32),

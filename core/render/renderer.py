@@ -71,6 +71,10 @@ def untextured_planes(scene: mujoco.MjvScene) -> None:
 
 
 SHADOW_RGBA = (0.05, 0.05, 0.07, 0.85)
+SHADOW_RADIUS, SHADOW_LIFT = 0.02, 0.0008
+"""The inset's mark below the tool (m): its radius and height above the desk top."""
+GOAL_DISC_RADIUS, GOAL_DISC_LIFT = 0.012, 0.003
+"""The goal disc of a preference clip (m): its radius and height above the desk top."""
 
 
 def hide_arm(mj_scene: mujoco.MjvScene, scene: Scene) -> None:
@@ -260,7 +264,10 @@ class ClipRenderer:
             add_grid(mj_scene, grid, scene.desk_height)
         if goal_xy is not None:
             add_disc(
-                mj_scene, (goal_xy[0], goal_xy[1], scene.desk_height + 0.003), 0.012, GOAL_RGBA
+                mj_scene,
+                (goal_xy[0], goal_xy[1], scene.desk_height + GOAL_DISC_LIFT),
+                GOAL_DISC_RADIUS,
+                GOAL_RGBA,
             )
 
     def _paste_inset(
@@ -282,7 +289,8 @@ class ClipRenderer:
             hide_arm(mj_scene, scene)
         if inset.shadow:
             x, y = scene.tool_pos[:2]
-            add_disc(mj_scene, (float(x), float(y), scene.desk_height + 0.0008), 0.02, SHADOW_RGBA)
+            centre = (float(x), float(y), scene.desk_height + SHADOW_LIFT)
+            add_disc(mj_scene, centre, SHADOW_RADIUS, SHADOW_RGBA)
         small: Frame = renderer.render()
         m = INSET_MARGIN
         image[m - 2 : m + h + 2, m - 2 : m + w + 2] = INSET_BORDER
