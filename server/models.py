@@ -227,6 +227,21 @@ class Clip(Base):
     """Preference clips: the index into Φ the controller believed (hidden from participants)."""
     cached: Mapped[bool] = mapped_column(Boolean, default=False, server_default="0")
     """Taken from the clip cache (`ClipCacheEntry`) rather than rendered for this query."""
+    format: Mapped[str] = mapped_column(String(8), default="mp4", server_default="mp4")
+    """A ClipFormat: 'mp4' (a file under clips_dir) or 'state' (poses the page draws,
+    whose bytes are the `ClipBlob` of the same sha256)."""
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class ClipBlob(Base):
+    """A state clip's bytes (core.render.state_clip), content-addressed: small enough
+    (~12 KB for 3 s) to live in the store, so every server and worker sees the same
+    clips with nothing shared but the database, and a clip replays byte for byte."""
+
+    __tablename__ = "clip_blobs"
+
+    sha256: Mapped[str] = mapped_column(String(64), primary_key=True)
+    data: Mapped[bytes] = mapped_column(LargeBinary)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
@@ -353,5 +368,7 @@ class ClipCacheEntry(Base):
     """`ClipOutcome.to_dict()` of the run (what simulated teachers judge)."""
     slices: Mapped[bytes] = mapped_column(LargeBinary)
     """npy bytes of the run's trajectory slices (what SI reads)."""
+    format: Mapped[str] = mapped_column(String(8), default="mp4", server_default="mp4")
+    """A ClipFormat, as `Clip.format`."""
     hits: Mapped[int] = mapped_column(Integer, default=0)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)

@@ -27,6 +27,9 @@ from core.types import Task
 from server.statuses import AnswerKind, NextStatus, QueryKind, SessionStatus
 
 Mode = Literal["feedback", "preference", "both"]
+ClipsMode = Literal["browser", "video"]
+"""How participants see clips: 'browser' (the server simulates, the page draws body poses
+with three.js; an MP4 only on demand) or 'video' (the server renders MP4s with EGL)."""
 PreferenceKind = Literal["choice", "tie", "cant_tell"]
 """The AnswerKinds of a preference answer (a Literal: the request schema names them)."""
 PREFERENCE_KINDS: tuple[PreferenceKind, ...] = get_args(PreferenceKind)
@@ -412,6 +415,12 @@ class StudyConfig(Strict):
         description="Candidate set Φ (default: the task's desk heights or cube masses)",
     )
     n_way: int = Field(default=_SI.num_shown, description="Clips per preference query (N)")
+    clips: ClipsMode = Field(
+        default="browser",
+        description="'browser': the server simulates and the participant's page draws the "
+        "clips (WebGL, at the screen's resolution; MP4 on demand where WebGL2 is missing); "
+        "'video': the server renders every clip as an MP4",
+    )
     p: float = Field(default=_SI.p, description="Encourage percentage p of Eq 2/3")
     true_phi: TruePhiRule = Field(default_factory=TruePhiRule)
     crowd: CrowdConfig | None = Field(

@@ -92,6 +92,13 @@ class JobStatus(StrEnum):
     FAILED = "failed"
 
 
+class ClipFormat(StrEnum):
+    """`Clip.format`: how a clip is stored and drawn."""
+
+    MP4 = "mp4"
+    STATE = "state"
+
+
 class JobOp(StrEnum):
     """`Job.payload['op']`: what a job of its kind does."""
 

@@ -14,8 +14,7 @@ from core.planner.abstract_env import AbstractEnv, AbstractStep
 from core.planner.grid import Cell, GridSpec, Move
 from core.render.camera import CameraLike
 from core.render.decor import GridDecor
-from core.render.encode import Clip
-from core.render.renderer import ClipRenderer
+from core.render.filmer import Filmer, FinishedClip
 
 WALL_BUMP_S = 0.5
 """A wall bump runs no ticks; its clip holds the still arm for half a second."""
@@ -33,7 +32,7 @@ def wiped_cells(spec: GridSpec, mask: int) -> list[Cell]:
 @dataclass(frozen=True)
 class FilmedStep:
     step: AbstractStep
-    clip: Clip
+    clip: FinishedClip
     before_cell: Cell
     before_wiped: list[Cell]
 
@@ -41,7 +40,7 @@ class FilmedStep:
 def film_planner_step(
     aenv: AbstractEnv,
     move: Move | int,
-    renderer: ClipRenderer,
+    renderer: Filmer,
     *,
     camera: CameraLike | None = None,
 ) -> FilmedStep:

@@ -13,8 +13,7 @@ from core.envs import CONTACT_MIN_FORCE, TaskEnv
 from core.planner.grid import GridSpec
 from core.render.camera import CameraLike
 from core.render.decor import GridDecor
-from core.render.encode import ClipWriter, Frame
-from core.render.renderer import ClipRenderer
+from core.render.filmer import ClipSink, Filmer
 from core.tasks import task_spec
 
 
@@ -22,7 +21,7 @@ class PreferenceCamera:
     """Films a preference clip: the goal disc (wipe), the force bar with its nominal mark."""
 
     def __init__(
-        self, renderer: ClipRenderer, writer: ClipWriter, camera: CameraLike | None = None
+        self, renderer: Filmer, writer: ClipSink, camera: CameraLike | None = None
     ) -> None:
         self.renderer, self.writer = renderer, writer
         self.camera = camera
@@ -52,8 +51,8 @@ class StepCamera:
 
     def __init__(
         self,
-        renderer: ClipRenderer,
-        writer: ClipWriter,
+        renderer: Filmer,
+        writer: ClipSink,
         decor: GridDecor,
         spec: GridSpec,
         camera: CameraLike | None = None,
@@ -63,7 +62,7 @@ class StepCamera:
         self.camera = camera
         self.stride = renderer.tick_stride()
         self.ticks = 0
-        self.last_frame: Frame | None = None
+        self.last_frame: Any = None
 
     def film(self, env: TaskEnv) -> None:
         frame = self.renderer.frame(

@@ -21,7 +21,7 @@ from core.envs import TaskEnv
 from core.planner.abstract_env import AbstractEnv, AbstractEnvConfig
 from core.planner.grid import Move
 from core.policy.controller import LowLevelController
-from core.render.encode import Clip
+from core.render.filmer import Filmer, FinishedClip
 from core.render.renderer import SERVER_FPS, SERVER_PRESET, ClipRenderer
 from core.sim.params import DESK_HEIGHT_DEFAULT
 from core.tasks import TASKS, make_env
@@ -61,7 +61,7 @@ class FeedbackGrid:
 class BranchResult:
     """One rendered planner step: its clip, what happened, and the state after it."""
 
-    clip: Clip
+    clip: FinishedClip
     row: dict[str, Any]
     """AbstractStep.to_row() plus the grid view (before/after) and the hidden outcome."""
     post_state: bytes
@@ -71,7 +71,7 @@ class BranchResult:
 class FeedbackSimulator:
     """One live AbstractEnv per grid config, restored from snapshots per request."""
 
-    def __init__(self, renderer: ClipRenderer, controller: LowLevelController) -> None:
+    def __init__(self, renderer: Filmer, controller: LowLevelController) -> None:
         self.renderer = renderer
         self.controller = controller
         self._envs: dict[FeedbackGrid, AbstractEnv] = {}
@@ -140,7 +140,7 @@ class FeedbackSimulator:
 class FilmedPreference:
     """One filmed preference clip and the run behind it."""
 
-    clip: Clip
+    clip: FinishedClip
     run: PreferenceRun
 
 
@@ -148,7 +148,7 @@ class PreferenceSimulator:
     """Films preference clips; one env per task, kept alive."""
 
     def __init__(
-        self, renderer: ClipRenderer, controller_for: Callable[[Task], LowLevelController]
+        self, renderer: Filmer, controller_for: Callable[[Task], LowLevelController]
     ) -> None:
         self.renderer = renderer
         self.controller_for = controller_for

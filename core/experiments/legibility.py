@@ -38,6 +38,7 @@ from core.humans.pixel import PixelTeacher
 from core.humans.preference import ClosestCandidateTeacher
 from core.policy.controller import ExpertController, LowLevelController
 from core.policy.learned import load_controller
+from core.render.filmer import mp4_bytes
 from core.sysid.finetune import FinetuneConfig
 from core.tasks import candidates_for
 from core.types import Task
@@ -59,7 +60,7 @@ def agreement_rows(
     rows: list[dict[str, Any]] = []
     with server_films(controller) as films:
         for phi, seed in zip(truths, seeds, strict=True):
-            clips = [films.film(task, phi, float(v), seed).clip.path.read_bytes() for v in values]
+            clips = [mp4_bytes(films.film(task, phi, float(v), seed).clip) for v in values]
             scores = [o.score for o in judge.outcomes(clips)]
             for i, j in itertools.combinations(range(len(values)), 2):
                 di, dj = abs(values[i] - phi), abs(values[j] - phi)

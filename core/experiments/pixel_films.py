@@ -18,6 +18,7 @@ from core.humans.outcomes import ClipOutcome
 from core.humans.pixel import PixelTeacher, is_pixel
 from core.humans.registry import make_preference_teacher
 from core.policy.controller import LowLevelController
+from core.render.filmer import mp4_bytes
 from core.types import Task
 
 SERVER_SIZE = (320, 240)
@@ -54,7 +55,7 @@ class FilmingPixelTeacher:
             raise ValueError("filming a query needs its candidates and world")
         seed = int(rng.integers(2**31 - 1))
         clips = [
-            self.films.film(self.judge.task, truth.true_phi, c, seed).clip.path.read_bytes()
+            mp4_bytes(self.films.film(self.judge.task, truth.true_phi, c, seed).clip)
             for c in truth.candidates
         ]
         query = {"kind": "preference", "clips": [{"position": i} for i in range(len(clips))]}

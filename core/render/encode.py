@@ -135,6 +135,11 @@ class Clip:
     def duration_s(self) -> float:
         return self.n_frames / self.fps
 
+    @property
+    def size(self) -> int:
+        """The MP4's size in bytes."""
+        return self.path.stat().st_size
+
     def meta(self) -> dict[str, Any]:
         return {
             "key": self.key,

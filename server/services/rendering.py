@@ -23,11 +23,13 @@ from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.clips import FeedbackGrid, FeedbackSimulator, FilmedPreference, PreferenceSimulator
-from core.render.encode import Clip as RenderedClip
+from core.render.filmer import FinishedClip
+from core.render.state_clip import FORMAT_VERSION as STATE_FORMAT_VERSION
+from core.render.state_clip import STATE_FPS, StateClip
 from core.sysid.slices import run_slices
 from core.types import Task
 from server.db import transaction
-from server.models import Clip, ClipCacheEntry, Job, Query, StudySession, utcnow
+from server.models import Clip, ClipBlob, ClipCacheEntry, Job, Query, StudySession, utcnow
 from server.payloads import (
     ClipPart,
     ClipTruth,
@@ -57,6 +59,7 @@ from server.statuses import (
     CONTROLLER_PENDING,
     DECIDED,
     SHOWN,
+    ClipFormat,
     JobKind,
     JobOp,
     JobStatus,
@@ -65,20 +68,38 @@ from server.statuses import (
 )
 
 
-def _clip_row(
-    query_id: str, position: int, clip: RenderedClip, candidate_index: int | None = None
-) -> Clip:
+def clip_format(clip: FinishedClip) -> ClipFormat:
+    return ClipFormat.STATE if isinstance(clip, StateClip) else ClipFormat.MP4
+
+
+def store_blob(db: Session, sha256: str, data: bytes) -> None:
+    """Keep a state clip's bytes under their hash; a copy another worker stored first
+    wins (the same bytes either way)."""
+    dialect = db.get_bind().dialect.name
+    ins = pg_insert if dialect == "postgresql" else sqlite_insert
+    values = {"sha256": sha256, "data": data, "created_at": utcnow()}
+    db.execute(ins(ClipBlob).values(**values).on_conflict_do_nothing())
+
+
+def _clip_row(db: Session, query_id: str, position: int, clip: FinishedClip) -> Clip:
+    if isinstance(clip, StateClip):
+        store_blob(db, clip.key, clip.data)
     return Clip(
         query_id=query_id,
         position=position,
         sha256=clip.key,
-        size=clip.path.stat().st_size,
+        size=clip.size,
         frames=clip.n_frames,
         fps=clip.fps,
         width=clip.width,
         height=clip.height,
-        candidate_index=candidate_index,
+        format=clip_format(clip),
     )
+
+
+def live_format(cfg: StudyConfig) -> ClipFormat:
+    """The format a study's participants are shown: state clips unless it asks for video."""
+    return ClipFormat.STATE if cfg.clips == "browser" else ClipFormat.MP4
 
 
 def feedback_grid(session: StudySession) -> FeedbackGrid:
@@ -201,7 +222,7 @@ def render_feedback(
         row.sim_state = result.post_state
         row.render_s = result.render_s
         db.flush()
-        db.add(_clip_row(row.id, 0, result.clip))
+        db.add(_clip_row(db, row.id, 0, result.clip))
         if promote:
             row.status = QueryStatus.READY
             row.ready_at = utcnow()
@@ -289,6 +310,7 @@ def clip_key(
     candidate: float,
     start_seed: int,
     ticks: int | None,
+    fmt: ClipFormat = ClipFormat.MP4,
 ) -> str:
     """The content key of one preference clip (see the comment above `pipeline_version`)."""
     from core.render.renderer import SERVER_FPS, SERVER_PRESET
@@ -301,10 +323,12 @@ def clip_key(
         "ticks": ticks,
         "policy": policy_version(task, settings.models_dir),
         "pipeline": pipeline_version(),
-        "fps": SERVER_FPS,
-        "preset": SERVER_PRESET,
-        "size": [settings.render_width, settings.render_height],
     }
+    if fmt == ClipFormat.STATE:
+        parts.update(format="state", fps=STATE_FPS, v=STATE_FORMAT_VERSION)
+    else:
+        parts.update(fps=SERVER_FPS, preset=SERVER_PRESET)
+        parts["size"] = [settings.render_width, settings.render_height]
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
 
 
@@ -322,13 +346,17 @@ class PreferenceClip:
     outcome: dict[str, Any]
     slices: bytes
     cached: bool
+    format: ClipFormat = ClipFormat.MP4
+    data: bytes | None = None
+    """A state clip's bytes, just filmed (stored as a `ClipBlob`); None for an MP4 or a
+    clip from the cache (its blob is stored already)."""
 
     @classmethod
     def filmed(cls, c: FilmedPreference) -> PreferenceClip:
         slices = run_slices(c.run.outcome.task, c.run.observations, c.run.actions)
         return cls(
             c.clip.key,
-            c.clip.path.stat().st_size,
+            c.clip.size,
             c.clip.n_frames,
             c.clip.fps,
             c.clip.width,
@@ -336,11 +364,16 @@ class PreferenceClip:
             c.run.outcome.to_dict(),
             npy_bytes(slices),
             cached=False,
+            format=clip_format(c.clip),
+            data=c.clip.data if isinstance(c.clip, StateClip) else None,
         )
 
     @classmethod
     def of(cls, e: ClipCacheEntry) -> PreferenceClip:
-        return cls(e.sha256, e.size, e.frames, e.fps, e.width, e.height, e.outcome, e.slices, True)
+        fmt = ClipFormat(e.format)
+        return cls(
+            e.sha256, e.size, e.frames, e.fps, e.width, e.height, e.outcome, e.slices, True, fmt
+        )
 
 
 def cached_clip(db: Session, key: str) -> PreferenceClip | None:
@@ -357,6 +390,8 @@ def cached_clip(db: Session, key: str) -> PreferenceClip | None:
 def remember_clip(db: Session, key: str, clip: PreferenceClip) -> None:
     """Keep a rendered clip under `key`; a clip another worker stored first wins (the
     same content either way)."""
+    if clip.data is not None:
+        store_blob(db, clip.sha256, clip.data)
     values = {
         "key": key,
         "sha256": clip.sha256,
@@ -367,6 +402,7 @@ def remember_clip(db: Session, key: str, clip: PreferenceClip) -> None:
         "height": clip.height,
         "outcome": clip.outcome,
         "slices": clip.slices,
+        "format": clip.format,
         "hits": 0,
         "created_at": utcnow(),
     }
@@ -387,10 +423,13 @@ class _ClipSpec:
     start_seed: int
     ticks: int | None
     done: set[int]
+    fmt: ClipFormat
 
     def key(self, settings: Settings, pos: int) -> str:
         candidate = self.values[self.shown[pos]]
-        return clip_key(settings, self.task, self.true_phi, candidate, self.start_seed, self.ticks)
+        return clip_key(
+            settings, self.task, self.true_phi, candidate, self.start_seed, self.ticks, self.fmt
+        )
 
 
 def _clip_spec(session: StudySession, q: Query) -> _ClipSpec:
@@ -407,6 +446,7 @@ def _clip_spec(session: StudySession, q: Query) -> _ClipSpec:
         clip_start_seed(cfg, payload.clip_seed),
         payload.clip_ticks,
         {int(k) for k in truth.parts or {}},
+        live_format(cfg),
     )
 
 
@@ -485,6 +525,7 @@ def _attach_clip(
             height=c.height,
             candidate_index=i,
             cached=c.cached,
+            format=c.format,
         )
     )
     part = {

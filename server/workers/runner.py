@@ -24,7 +24,7 @@ from server.models import Job, StudySession
 from server.payloads import FeedbackRenderJob, InitJob, render_job, update_job
 from server.services import jobs
 from server.settings import Settings
-from server.statuses import JobKind
+from server.statuses import ClipFormat, JobKind
 
 log = logging.getLogger("coachlab.worker")
 FULL_CLAIM_EVERY_S = 1.0
@@ -281,16 +281,27 @@ class RenderRole(Role):
 
     def setup(self) -> None:
         from core.clips import FeedbackSimulator, PreferenceSimulator, worker_renderer
+        from core.render.state_clip import StateRecorder
 
         s = self.settings
         self._controllers = Controllers(s)
-        self._tasks: dict[str, str] = {}
+        self._sessions: dict[str, tuple[str, ClipFormat]] = {}
         self._renderer = worker_renderer(s.clip_root, s.render_width, s.render_height)
-        self._feedback = FeedbackSimulator(self._renderer, self._controllers.controller("wipe"))
-        self._preference = PreferenceSimulator(self._renderer, self._controllers.controller)
+        recorder = StateRecorder()
+        wipe = self._controllers.controller("wipe")
+        # Per clip format: MP4s rendered with EGL, or state clips (simulation only).
+        self._feedback = {
+            ClipFormat.MP4: FeedbackSimulator(self._renderer, wipe),
+            ClipFormat.STATE: FeedbackSimulator(recorder, wipe),
+        }
+        self._preference = {
+            ClipFormat.MP4: PreferenceSimulator(self._renderer, self._controllers.controller),
+            ClipFormat.STATE: PreferenceSimulator(recorder, self._controllers.controller),
+        }
 
     def warm_up(self) -> None:
-        self._preference.warm_up()  # the GL context, envs and encoder
+        for sim in self._preference.values():
+            sim.warm_up()  # the envs and controllers; for video the GL context and encoder
 
     def run_once(self) -> bool:
         w = self.worker
@@ -315,25 +326,28 @@ class RenderRole(Role):
         from server.services.rendering import render_feedback, render_preference
 
         labels = self._controllers
+        task, fmt = self._session_of(job)
         if isinstance(render_job(job.payload), FeedbackRenderJob):
-            render_feedback(self.worker.factory, job, self._feedback, labels.label("wipe"))
+            render_feedback(self.worker.factory, job, self._feedback[fmt], labels.label("wipe"))
         else:
-            task = self._task_of(job)
             render_preference(
-                self.worker.factory, job, self._preference, labels.label(task), self.settings
+                self.worker.factory, job, self._preference[fmt], labels.label(task), self.settings
             )
 
-    def _task_of(self, job: Job) -> str:
-        """A session's task never changes: asked once per session, not once per clip."""
-        hit = self._tasks.get(job.session_id)
+    def _session_of(self, job: Job) -> tuple[str, ClipFormat]:
+        """A session's task and clip format never change: asked once per session."""
+        from server.services.rendering import live_format
+        from server.services.studies import study_config
+
+        hit = self._sessions.get(job.session_id)
         if hit is None:
             with transaction(self.worker.factory) as db:
                 s = db.get(StudySession, job.session_id)
                 assert s is not None, f"job {job.id} names no session"
-                hit = s.study.task
-            if len(self._tasks) > 4096:
-                self._tasks.clear()
-            self._tasks[job.session_id] = hit
+                hit = (s.study.task, live_format(study_config(s.study)))
+            if len(self._sessions) > 4096:
+                self._sessions.clear()
+            self._sessions[job.session_id] = hit
         return hit
 
 
