@@ -682,6 +682,12 @@ class ClipPublic(BaseModel):
     id: str
     position: int
     url: str
+    """The clip's MP4 (for a state clip: made from its poses when first asked for)."""
+    format: Literal["mp4", "state"] = "mp4"
+    state_url: str | None = None
+    """A state clip's poses, which the page draws (core.render.state_clip); None for MP4s."""
+    manifest_url: str | None = None
+    """The scene a state clip is drawn in (core.render.manifest), immutable."""
     frames: int
     fps: float
     width: int

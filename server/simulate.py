@@ -52,6 +52,8 @@ class SessionRun:
     controller: str | None = None
     completion_code: str | None = None
     error: str | None = None
+    clip_bytes: list[int] = field(default_factory=list)
+    """Bytes of each clip downloaded as the page does (`Behaviour.fetch_clips`)."""
 
 
 def _request(client: httpx.Client, method: str, url: str, **kw: Any) -> httpx.Response:
@@ -79,6 +81,9 @@ class Behaviour:
 
     watch: bool = False
     decide_s: float = 0.0
+    fetch_clips: bool = False
+    """Download each query's clips as the page does (state clips and, once, their scene;
+    an MP4 study's videos), so the server pays for serving them (`coachlab bench api`)."""
 
     def think_s(self, query: dict[str, Any]) -> float:
         if not self.watch:
@@ -112,6 +117,7 @@ def run_session(
         run = SessionRun(joined["session_id"])
         me = {"Authorization": f"Bearer {joined['token']}"}
         fb_teacher = pref_teacher = None
+        scenes: set[str] = set()
         judge = PixelTeacher(joined["task"], teacher) if is_pixel(teacher) else None
         wall_run = 0
         deadline = time.monotonic() + timeout_s
@@ -145,7 +151,7 @@ def run_session(
             body: dict[str, Any] = {"answer_id": uuid.uuid4().hex, "query_id": q["id"]}
             step: StepOutcome | None = None
             if judge is not None:  # the pixel teacher: the clips' bytes and this JSON only
-                step = pixel_answer(client, q, judge, rng, body)
+                step = pixel_answer(client, q, judge, rng, body, me)
             else:
                 truth = _request(
                     client,
@@ -184,6 +190,8 @@ def run_session(
                 run.verdicts_by_episode[-1] += f != 0
                 wall_run = wall_run + 1 if step.wall_bump else 0
                 run.max_wall_run = max(run.max_wall_run, wall_run)
+            if behaviour.fetch_clips and judge is None:
+                run.clip_bytes += fetch_clips(client, q, me, scenes)
             think = behaviour.think_s(q) - (time.perf_counter() - shown_at)
             if think > 0:
                 time.sleep(think)
@@ -408,6 +416,24 @@ def format_crowd(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def fetch_clips(
+    client: httpx.Client, query: dict[str, Any], me: dict[str, str], scenes: set[str]
+) -> list[int]:
+    """GET a query's clips as the page does: each state clip and its scene (once per
+    page: the browser caches it, immutable), or each MP4; the bytes of each clip."""
+    sizes = []
+    for c in query["clips"]:
+        manifest = c.get("manifest_url")
+        if manifest and manifest not in scenes:
+            _request(client, "GET", manifest).raise_for_status()
+            scenes.add(manifest)
+        url = c.get("state_url") or c["url"]
+        r = _request(client, "GET", url, headers=me)
+        r.raise_for_status()
+        sizes.append(len(r.content))
+    return sizes
+
+
 # -- the pixel teacher: answers from what the browser receives ----------------------------
 
 
@@ -417,12 +443,14 @@ def pixel_answer(
     judge: PixelTeacher,
     rng: np.random.Generator,
     body: dict[str, Any],
+    me: dict[str, str],
 ) -> StepOutcome | None:
-    """Download the query's clips as the browser does (GET each clip's URL, no token)
-    and let the pixel teacher answer into `body`; the step it saw for a feedback query."""
+    """Download the query's clips' videos (GET each clip's URL with the participant's
+    token: a state clip's MP4 is made from its poses) and let the pixel teacher answer
+    into `body`; the step it saw for a feedback query."""
     clips = []
     for c in query["clips"]:
-        r = _request(client, "GET", c["url"])
+        r = _request(client, "GET", c["url"], headers=me)
         r.raise_for_status()
         clips.append(r.content)
     if query["kind"] == "feedback":

@@ -14,7 +14,16 @@ from typing import Any
 from sqlalchemy import and_, insert, or_, select, update
 from sqlalchemy.orm import Session, lazyload
 
-from server.models import Answer, ModelVersion, Participant, Query, Study, StudySession, utcnow
+from server.models import (
+    Answer,
+    Clip,
+    ModelVersion,
+    Participant,
+    Query,
+    Study,
+    StudySession,
+    utcnow,
+)
 from server.payloads import AnswerJob, FeedbackPayload, SessionState
 from server.schemas import (
     PREFERENCE_KINDS,
@@ -33,12 +42,14 @@ from server.schemas import (
 )
 from server.security import hash_token, new_id, new_token
 from server.services import crowd, jobs, join_keys, limits, pool, reliability
+from server.services.clip_access import manifest_url
 from server.services.job_keys import JobKey
 from server.services.known_answers import data_answered, practice_view, session_length
 from server.services.studies import session_config, study_config
 from server.services.texts import question, study_texts
 from server.statuses import (
     AnswerKind,
+    ClipFormat,
     JobOp,
     NextStatus,
     QueryKind,
@@ -125,23 +136,35 @@ def clip_url(sha256: str) -> str:
     return f"/api/v1/clips/{sha256}.mp4"
 
 
-def query_public(db: Session, q: Query) -> QueryPublic:
-    clips = [
-        ClipPublic(
-            id=c.id,
-            position=c.position,
-            url=clip_url(c.sha256),
-            frames=c.frames,
-            fps=c.fps,
-            width=c.width,
-            height=c.height,
-            duration_s=c.frames / c.fps,
-        )
-        for c in q.clips
-    ]
+PARTICIPANT_CLIPS = "/api/v1/session/clips"
+"""Where a participant reads its own session's clips (server/routes/clips.py)."""
+
+
+def clip_public(c: Clip, task: str, clip_base: str) -> ClipPublic:
+    """A clip as a page sees it: an MP4's URL, or a state clip's, its scene's and the URL
+    of its MP4 (made on demand) under `clip_base`, the reader's route."""
+    state = c.format == ClipFormat.STATE
+    return ClipPublic(
+        id=c.id,
+        position=c.position,
+        url=f"{clip_base}/{c.id}.mp4" if state else clip_url(c.sha256),
+        format="state" if state else "mp4",
+        state_url=f"{clip_base}/{c.id}.state" if state else None,
+        manifest_url=manifest_url(task) if state else None,
+        frames=c.frames,
+        fps=c.fps,
+        width=c.width,
+        height=c.height,
+        duration_s=c.frames / c.fps,
+    )
+
+
+def query_public(db: Session, q: Query, clip_base: str = PARTICIPANT_CLIPS) -> QueryPublic:
     mv = db.get(ModelVersion, q.model_version_id) if q.model_version_id else None
     session = db.get(StudySession, q.session_id)
     assert session is not None
+    task = session.study.task
+    clips = [clip_public(c, task, clip_base) for c in q.clips]
     out = QueryPublic(
         id=q.id,
         seq=q.seq,

@@ -75,7 +75,7 @@ def session_timeline(db: Session, s: StudySession) -> SessionTimelinePublic:
                 seq=q.seq,
                 kind=QueryKind(q.kind),
                 role=q.role,
-                clips=query_public(db, q).clips,
+                clips=query_public(db, q, f"/api/v1/sessions/{s.id}/clips").clips,
                 candidates=candidates,
                 answer=_answer(a) if a is not None else None,
                 after=_after(s, q, mv) if mv is not None else None,

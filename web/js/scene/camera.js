@@ -33,14 +33,24 @@ export function makeCamera(fovy, near, far) {
   return cam;
 }
 
-/** The main camera of a preset, from MuJoCo's GL camera (`gl`). */
+/**
+ * The main camera of a preset. Its frustum (near, far, top) is MuJoCo's resolved GL
+ * camera's (`gl`); its pose is the orbit's. MuJoCo resolves two GL cameras (the stereo
+ * eyes, `ipd` apart) and draws a mono view through their average (`mjv_averageCamera`):
+ * `gl` holds the left eye, half an ipd (34 mm) to the side, while the orbit pose is the
+ * average exactly (same forward and up, checked here against `gl`).
+ */
 export function mainCamera(manifest, presetName) {
   const preset = manifest.cameras[presetName];
   const gl = preset.gl;
+  const o = preset.orbit;
+  const pose = orbitPose(o.lookat, o.distance, o.azimuth, o.elevation);
+  const off = pose.forward.reduce((s, v, i) => s + Math.abs(v - gl.forward[i]), 0);
+  if (off > 1e-4) throw new Error(`manifest: camera ${presetName}: orbit and gl disagree`);
   // MuJoCo's frustum: top = near * tan(fovy / 2); keep its exact near plane and height.
   const fovy = (2 * Math.atan(gl.top / gl.near)) / DEG;
   const cam = makeCamera(fovy, gl.near, gl.far);
-  poseCamera(cam, gl);
+  poseCamera(cam, pose);
   return cam;
 }
 
