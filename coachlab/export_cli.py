@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 from server.services.exports.files import FORMATS
 
@@ -20,6 +21,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser.add_argument("--study", required=True, help="study id")
     parser.add_argument("--format", choices=FORMATS, default="parquet")
     parser.add_argument("--out", type=Path, required=True, help="folder to write into")
+    parser.add_argument(
+        "--videos",
+        action="store_true",
+        help="also write every clip as MP4 under OUT/clips (state clips drawn from their "
+        "poses with EGL, as the page drew them) with the state clips and their scenes",
+    )
     parser.set_defaults(func=_export)
 
 
@@ -31,10 +38,28 @@ def _export(args: argparse.Namespace) -> int:
     with configured_store() as (_, factory):
         with factory() as db:
             existing_study(db, args.study)
-        counts = write_export(factory, args.study, args.format, args.out)
+        counts: dict[str, Any] = dict(write_export(factory, args.study, args.format, args.out))
+        if args.videos:
+            counts["clips"] = _videos(factory, args.study, args.out)
     print(
         json.dumps(
             {"study": args.study, "format": args.format, "out": str(args.out), "rows": counts}
         )
     )
     return 0
+
+
+def _videos(factory: Any, study: str, out: Path) -> dict[str, int]:
+    from tqdm import tqdm
+
+    from server.services.exports.videos import write_videos
+    from server.settings import get_settings
+
+    with tqdm(desc="clips", unit="clip", disable=None) as bar:
+
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+
+        return write_videos(factory, get_settings(), study, out, progress)

@@ -240,6 +240,7 @@ def _repeat(db: Session, session: StudySession, mv: ModelVersion, index: int, sr
                 width=c.width,
                 height=c.height,
                 candidate_index=c.candidate_index,
+                format=c.format,
             )
         )
     db.flush()

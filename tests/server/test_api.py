@@ -54,7 +54,9 @@ def test_feedback_session_bad_input_and_export(
     workers: Workers,
     factory: sessionmaker[Session],
 ) -> None:
-    study = client.post("/api/v1/studies", json=feedback_study(), headers=researcher).json()
+    # An MP4 study: the public, content-addressed video route (state clips: test_state_clips).
+    body = feedback_study(clips="video")
+    study = client.post("/api/v1/studies", json=body, headers=researcher).json()
     me, other = join(client, study["id"]), join(client, study["id"])
     r = client.get("/api/v1/session/next", headers=me)
     assert r.status_code == 202 and r.headers["Retry-After"]

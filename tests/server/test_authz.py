@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.app import create_app
 from server.db import transaction
 from server.models import Researcher
+from server.routes.pages import import_map_hashes
 from server.security import clip_path, hash_token, is_salted, verify_secret
 from server.services.researchers import add_researcher
 from server.settings import Settings
@@ -40,7 +41,11 @@ class World:
     query_a: str
     query_b: str
     clip_a: str
+    """An MP4 clip's file name (a video study's): the public, content-addressed route."""
     clip_a_id: str
+    """A's first state clip (the study draws clips in the browser)."""
+    scene_a: str
+    """The file name of the manifest A's state clips are drawn in."""
 
 
 def _bearer(token: str) -> dict[str, str]:
@@ -75,8 +80,13 @@ def world(
     sa, a = _join(client, study["id"])
     sb, b = _join(client, study["id"])
     sc, _c = _join(client, other_study["id"])
+    video = preference_study(name="video", clips="video")
+    _, d = _join(
+        client, client.post("/api/v1/studies", json=video, headers=researcher).json()["id"]
+    )
     workers.drain()
     qa, qb = _ready(client, a), _ready(client, b)
+    mp4 = _ready(client, d)["clips"][0]
     return World(
         headers={
             "anonymous": {},
@@ -92,8 +102,9 @@ def world(
         session_c=sc,
         query_a=qa["id"],
         query_b=qb["id"],
-        clip_a=qa["clips"][0]["url"].rsplit("/", 1)[1],
+        clip_a=mp4["url"].rsplit("/", 1)[1],
         clip_a_id=qa["clips"][0]["id"],
+        scene_a=qa["clips"][0]["manifest_url"].rsplit("/", 1)[1],
     )
 
 
@@ -217,6 +228,15 @@ MATRIX: dict[tuple[str, str], Expect] = {
     # Clips are capability URLs: the SHA-256 of the MP4 itself (256 bits nobody can guess
     # without holding the video). Anyone holding the URL may fetch it; see SECURITY.md.
     ("get", "/api/v1/clips/{name}"): Expect("/api/v1/clips/{clip_a}", _everyone(200)),
+    ("get", "/api/v1/scenes/{name}"): Expect("/api/v1/scenes/{scene_a}", _everyone(200)),
+    # A session's clips: only its own participant (B's 404 says nothing of A's clip)...
+    ("get", "/api/v1/session/clips/{name}"): Expect(
+        "/api/v1/session/clips/{clip_a_id}.state", _participant_only(200, 404)
+    ),
+    # ... and the researcher who owns the study (the session replay).
+    ("get", "/api/v1/sessions/{session_id}/clips/{name}"): Expect(
+        "/api/v1/sessions/{session_a}/clips/{clip_a_id}.state", _researcher_only()
+    ),
     # Last: A's answer to A's query (B must be refused with 403 before A answers).
     ("post", "/api/v1/session/answers"): Expect(
         "/api/v1/session/answers",
@@ -376,7 +396,10 @@ def test_security_headers_on_pages(client: TestClient, page: str) -> None:
     assert r.status_code == 200
     csp = r.headers["content-security-policy"]
     directives = dict(d.strip().split(" ", 1) for d in csp.split(";"))
-    assert directives["script-src"] == "'self'" and "unsafe" not in directives["script-src"]
+    # 'self' and the hashes of the pages' import maps (the one inline script they have).
+    sources = directives["script-src"].split()
+    assert sources[0] == "'self'" and "unsafe" not in directives["script-src"]
+    assert sources[1:] == import_map_hashes() and all(h.startswith("'sha256-") for h in sources[1:])
     assert directives["frame-ancestors"] == "'none'" and directives["object-src"] == "'none'"
     assert r.headers["x-content-type-options"] == "nosniff"
     assert r.headers["referrer-policy"] == "no-referrer"
@@ -384,8 +407,10 @@ def test_security_headers_on_pages(client: TestClient, page: str) -> None:
 
 
 def test_pages_use_only_external_module_scripts(client: TestClient) -> None:
-    """What the CSP allows: every <script> is an ES module from /static, none inline, no
-    inline event handlers; every script it names is served (as JavaScript, nosniff)."""
+    """What the CSP allows: every <script> is an ES module from /static, none inline but
+    the import map (allowed by its hash; it maps "three" onto /static), no inline event
+    handlers; every script it names is served (as JavaScript, nosniff)."""
+    import json
     import re
 
     web = Path(__file__).resolve().parents[2] / "web"
@@ -393,6 +418,11 @@ def test_pages_use_only_external_module_scripts(client: TestClient) -> None:
         text = html.read_text()
         scripts = re.findall(r"<script\b([^>]*)>(.*?)</script>", text, flags=re.S | re.I)
         for attrs, inner in scripts:
+            if attrs.strip() == 'type="importmap"':
+                for target in json.loads(inner)["imports"].values():
+                    assert target.startswith("/static/"), (html.name, target)
+                    assert client.get(target).status_code == 200, target
+                continue
             assert inner.strip() == "", f"inline script in {html.name}"
             assert 'type="module"' in attrs, html.name
             src = re.search(r'src="([^"]+)"', attrs)
@@ -401,9 +431,9 @@ def test_pages_use_only_external_module_scripts(client: TestClient) -> None:
             assert r.status_code == 200 and "javascript" in r.headers["content-type"]
         assert not re.search(r"\son[a-z]+\s*=", text, flags=re.I), f"inline handler: {html.name}"
         assert "javascript:" not in text
-    for js in (web / "js").glob("*.js"):  # imports stay on /static (the CSP's 'self')
+    for js in (web / "js").rglob("*.js"):  # imports stay on /static (the CSP's 'self')
         for spec in re.findall(r"""(?:import|from)\s*\(?\s*['"]([^'"]+)['"]""", js.read_text()):
-            assert spec.startswith(("./", "../", "/static/")), (js.name, spec)
+            assert spec.startswith(("./", "../", "/static/")) or spec == "three", (js.name, spec)
         assert "eval(" not in js.read_text() and "new Function" not in js.read_text()
 
 

@@ -21,7 +21,6 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from coachlab.cli import main
 from core.clips import PreferenceSimulator
-from core.clips.simulators import worker_renderer
 from core.policy.learned import load_or_expert
 from server.models import StudySession
 from server.services.exports.tables import is_secret, without_secrets
@@ -166,6 +165,33 @@ def test_coachlab_export_writes_every_format(
     assert "'nope' is not in the configured database" in capsys.readouterr().err
 
 
+def test_coachlab_export_videos_writes_each_clip_as_mp4_and_state(
+    client: TestClient,
+    researcher: dict[str, str],
+    workers: Workers,
+    settings: Settings,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from core.render.state_clip import decode_state_clip
+
+    study = run_study(client, researcher, workers)
+    monkeypatch.setenv("COACHLAB_DATABASE_URL", settings.database_url)
+    monkeypatch.setenv("COACHLAB_DATA_DIR", str(settings.data_dir))
+    out = tmp_path / "v"
+    args = ["export", "--study", study, "--format", "jsonl", "--out", str(out), "--videos"]
+    assert main(args) == 0
+    counts = json.loads(capsys.readouterr().out)["rows"]["clips"]
+    states = sorted((out / "clips").glob("*.state"))
+    assert counts["state"] == len(states) > 0 and counts["mp4"] == len(states)
+    assert counts["scenes"] == 1
+    for state in states:
+        clip = decode_state_clip(state.read_bytes())
+        assert (out / "clips" / "scenes" / f"{clip.header['manifest']}.json").is_file()
+        assert state.with_suffix(".mp4").read_bytes()[4:8] == b"ftyp"
+
+
 def test_a_clip_re_renders_from_the_export_alone(
     client: TestClient,
     researcher: dict[str, str],
@@ -175,16 +201,19 @@ def test_a_clip_re_renders_from_the_export_alone(
     tmp_path: Path,
 ) -> None:
     """Film a clip again from its exported row only (task, φ values, seed, ticks,
-    controller, size, fps): the same outcome, the same fragment, the same MP4 bytes."""
+    controller, format): the same outcome, the same fragment, the same state clip bytes."""
+    from core.render.state_clip import StateRecorder
+
     study = run_study(client, researcher, workers)
     r = client.get(f"/api/v1/studies/{study}/export?format=parquet", headers=researcher)
     zipfile.ZipFile(io.BytesIO(r.content)).extractall(tmp_path / "tables")
     clip = pq.read_table(tmp_path / "tables" / "clips.parquet").to_pylist()[1]
     controller, label = load_or_expert(clip["task"], settings.models_dir)
     assert label == clip["controller"]
-    renderer = worker_renderer(tmp_path / "again", clip["width"], clip["height"])
-    assert renderer.fps == clip["fps"]
-    sim = PreferenceSimulator(renderer, lambda _task: controller)
+    assert clip["format"] == "state"  # the study draws its clips in the browser
+    recorder = StateRecorder()
+    assert recorder.fps == clip["fps"]
+    sim = PreferenceSimulator(recorder, lambda _task: controller)
     again = sim.film(
         clip["task"], clip["true_phi"], clip["candidate"], clip["clip_seed"], clip["clip_ticks"]
     )

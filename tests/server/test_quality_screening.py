@@ -4,6 +4,8 @@ stored but create no model version."""
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
@@ -80,7 +82,11 @@ def test_failed_catches_screen_out_and_later_answers_do_not_learn(
             assert q["practice"]["explanation"]
         if role == QueryRole.CATCH:  # far apart: the truth's neighbour against the far end
             assert sorted(cands) == [0, 8]
-        clip_shas = sorted(c["url"] for c in q["clips"])
+        # The clips' content: a repeat shows the very same state clips (same bytes).
+        clip_shas = sorted(
+            hashlib.sha256(client.get(c["state_url"], headers=me).content).hexdigest()
+            for c in q["clips"]
+        )
         if role == QueryRole.REPEAT:
             assert clip_shas in shas.values()  # an earlier query's clips, the same files
         shas[q["id"]] = clip_shas

@@ -188,7 +188,7 @@ async function refreshSessions() {
   if (selectedSession) {
     await showPlot($("plot-coverage"), `/sessions/${selectedSession}/plots/coverage.png`);
     await showPlot($("plot-si"), `/sessions/${selectedSession}/plots/si.png`);
-    await showReplay(api, selectedSession, $("replay"));
+    await showReplay(api, selectedSession, $("replay"), token);
     $("replay-session").textContent = `· session ${selectedSession.slice(0, 8)}`;
   }
   $("replay-panel").hidden = !selectedSession;

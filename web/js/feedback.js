@@ -1,14 +1,17 @@
 // A feedback step: the clip of the planned move, the grid view, and good/neutral/bad.
 
+import { ClipView } from "./clipview.js";
 import { renderGrid } from "./grid.js";
 import { bindKeys, unbindKeys } from "./keys.js";
 
 const KEYS = { ArrowRight: "1", "+": "1", ArrowDown: "0", 0: "0", ArrowLeft: "-1", "-": "-1" };
 
 export class FeedbackView {
-  constructor() {
+  constructor(token) {
+    this.token = token;
     this.root = document.getElementById("feedback-view");
-    this.video = document.getElementById("step-video");
+    this.clip = new ClipView(document.getElementById("step-frame"), "The robot's planned step");
+    this.shownId = null;
     this.wait = document.getElementById("feedback-wait");
     this.buttons = [...this.root.querySelectorAll("button[data-feedback]")];
   }
@@ -22,13 +25,13 @@ export class FeedbackView {
     for (const b of this.buttons) b.disabled = on;
   }
 
-  ask(query) {
+  async ask(query) {
     const view = query.feedback;
     this.root.hidden = false;
     const clip = query.clips[0];
-    if (this.video.getAttribute("src") !== clip.url) {
-      this.video.src = clip.url;
-      this.video.play().catch(() => {});
+    if (this.shownId !== clip.id) {
+      this.shownId = clip.id;
+      await this.clip.show(clip, this.token);
     }
     renderGrid(document.getElementById("grid"), view);
     const done = view.before.wiped.length;
@@ -42,7 +45,7 @@ export class FeedbackView {
       const answer = (value) => {
         unbindKeys();
         for (const b of this.buttons) b.onclick = null;
-        resolve({ body: { feedback: value }, position: this.video.currentTime || 0 });
+        resolve({ body: { feedback: value }, position: this.clip.currentTime || 0 });
       };
       for (const b of this.buttons) {
         b.onclick = () => answer(Number(b.dataset.feedback));

@@ -110,8 +110,8 @@ async function run(session) {
     onOffline: () => offline(true),
     onOnline: () => offline(false),
   });
-  const feedback = new FeedbackView();
-  const preference = new PreferenceView();
+  const feedback = new FeedbackView(session.token);
+  const preference = new PreferenceView(session.token);
   const views = {
     waiting(on) {
       feedback.waiting(on);

@@ -1,5 +1,6 @@
 // A preference query: N clips side by side, played in sync; pick one, tie, or can't tell.
 
+import { ClipGroup, ClipView } from "./clipview.js";
 import { bindKeys, unbindKeys } from "./keys.js";
 
 const SIDES = ["Left", "Right"];
@@ -10,13 +11,14 @@ const OTHER_ANSWERS = [
 ];
 
 export class PreferenceView {
-  constructor() {
+  constructor(token) {
+    this.token = token;
+    this.group = null;
     this.root = document.getElementById("preference-view");
     this.clipsBox = document.getElementById("pref-clips");
     this.choices = document.getElementById("pref-choices");
     this.wait = document.getElementById("preference-wait");
     this.slow = false;
-    this.videos = [];
     document.getElementById("replay").addEventListener("click", () => this.replay());
     document.getElementById("slower").addEventListener("click", () => this.toggleSlow());
   }
@@ -31,54 +33,44 @@ export class PreferenceView {
   }
 
   replay() {
-    for (const v of this.videos) {
-      v.currentTime = 0;
-      v.play().catch(() => {});
-    }
+    this.group?.replay();
   }
 
   toggleSlow() {
     this.slow = !this.slow;
     document.getElementById("slower").setAttribute("aria-pressed", String(this.slow));
-    for (const v of this.videos) v.playbackRate = this.slow ? 0.5 : 1;
+    this.group?.setRate(this.slow ? 0.5 : 1);
   }
 
-  _buildClips(query) {
+  async _buildClips(query) {
     const n = query.clips.length;
     // --n: columns side by side (at most 3); --count: rows when stacked on a phone.
     this.clipsBox.style.setProperty("--n", String(Math.min(n, 3)));
     this.clipsBox.style.setProperty("--count", String(n));
-    this.videos = query.clips.map((clip, i) => {
+    this.group?.dispose();
+    const frames = [];
+    const views = query.clips.map((clip, i) => {
       const frame = document.createElement("div");
       frame.className = "clip-frame";
-      const video = document.createElement("video");
-      Object.assign(video, { muted: true, loop: true, autoplay: true, playsInline: true });
-      video.preload = "auto";
-      video.src = clip.url;
-      video.playbackRate = this.slow ? 0.5 : 1;
       const name = n === 2 ? SIDES[i] : `Clip ${i + 1}`;
-      video.setAttribute("aria-label", `${name} clip`);
       const label = document.createElement("span");
       label.className = "label";
       label.textContent = n === 2 ? `${name} (${i + 1})` : String(i + 1);
-      frame.append(video, label);
-      return { frame, video };
+      frame.append(label);
+      frames.push(frame);
+      const view = new ClipView(frame, `${name} clip`);
+      view.rate = this.slow ? 0.5 : 1;
+      return view;
     });
-    this.clipsBox.replaceChildren(...this.videos.map((x) => x.frame));
-    this.videos = this.videos.map((x) => x.video);
-    // Keep the clips in step: the first one leads.
-    const lead = this.videos[0];
-    lead.addEventListener("timeupdate", () => {
-      for (const v of this.videos.slice(1)) {
-        if (Math.abs(v.currentTime - lead.currentTime) > 0.15) v.currentTime = lead.currentTime;
-      }
-    });
-    for (const v of this.videos) v.play().catch(() => {});
+    this.clipsBox.replaceChildren(...frames);
+    this.group = new ClipGroup(views);
+    await Promise.all(views.map((v, i) => v.show(query.clips[i], this.token)));
+    this.group.replay(); // all from the start together, once every clip is loaded
   }
 
-  ask(query) {
+  async ask(query) {
     this.root.hidden = false;
-    this._buildClips(query);
+    await this._buildClips(query);
     const n = query.clips.length;
     const allowed = new Set(query.preference?.allowed || ["choice", "tie", "cant_tell"]);
     const buttons = [];
@@ -110,7 +102,7 @@ export class PreferenceView {
           b.dataset.kind === "choice"
             ? { preference: { kind: "choice", clip_id: b.dataset.clip } }
             : { preference: { kind: b.dataset.kind } };
-        resolve({ body, position: this.videos[0]?.currentTime || 0 });
+        resolve({ body, position: this.group?.currentTime || 0 });
       };
       for (const b of buttons) b.onclick = () => answer(b);
       bindKeys((key) => {

@@ -3,6 +3,8 @@
 // model after it. Redrawn only when the timeline changed, so playing clips keep playing
 // through the dashboard's refreshes.
 
+import { ClipView } from "./clipview.js";
+
 const ANSWER_WORDS = { tie: "tie", cant_tell: "can't tell" };
 const VERDICT_WORDS = { 1: "+1 good", 0: "0 neutral", "-1": "-1 bad" };
 
@@ -38,18 +40,29 @@ function afterText(entry, truePhi) {
   return `v${after.model_version}`;
 }
 
-function clipFigure(entry, clip, index) {
-  const chosen = entry.answer?.clip_id === clip.id;
-  const video = el("video", {
-    src: clip.url,
-    controls: "",
-    muted: "",
-    playsinline: "",
-    preload: "metadata",
-    width: String(clip.width),
-    height: String(clip.height),
-    "aria-label": `Clip ${index + 1} of query ${entry.seq + 1}`,
+// One clip plays at a time: a session has dozens, and a browser keeps only ~16 WebGL
+// contexts alive. Clicking a clip draws it with the participant page's renderer (or plays
+// its MP4 where WebGL2 is missing); the one playing before stops.
+let playing = null;
+
+function clipStage(clip, label, token) {
+  const play = el("button", { class: "secondary replay-play", type: "button", text: "▶ Play" });
+  play.setAttribute("aria-label", `Play ${label}`);
+  const stage = el("div", { class: "replay-stage", "data-format": clip.format }, play);
+  play.addEventListener("click", async () => {
+    playing?.view.dispose();
+    if (playing) playing.button.hidden = false;
+    const view = new ClipView(stage, label);
+    playing = { view, button: play };
+    play.hidden = true;
+    await view.show(clip, token);
   });
+  return stage;
+}
+
+function clipFigure(entry, clip, index, token) {
+  const chosen = entry.answer?.clip_id === clip.id;
+  const video = clipStage(clip, `Clip ${index + 1} of query ${entry.seq + 1}`, token);
   const phi = entry.candidates ? ` · believed φ ${entry.candidates[index].toFixed(3)}` : "";
   const caption = el("figcaption", {
     class: "muted",
@@ -58,7 +71,7 @@ function clipFigure(entry, clip, index) {
   return el("figure", { class: chosen ? "replay-clip chosen" : "replay-clip" }, video, caption);
 }
 
-function entryItem(entry, truePhi) {
+function entryItem(entry, truePhi, token) {
   const rt = entry.answer?.response_s;
   const head = el("p", { class: "replay-head" });
   head.append(
@@ -74,13 +87,14 @@ function entryItem(entry, truePhi) {
   const clips = el(
     "div",
     { class: "replay-clips" },
-    ...entry.clips.map((c, i) => clipFigure(entry, c, i)),
+    ...entry.clips.map((c, i) => clipFigure(entry, c, i, token)),
   );
   return el("li", { "data-query": entry.query_id }, head, clips, facts);
 }
 
-/** Show session `sessionId`'s timeline in `list` (an <ol>), fetched with `api`. */
-export async function showReplay(api, sessionId, list) {
+/** Show session `sessionId`'s timeline in `list` (an <ol>), fetched with `api`; its
+ * clips are read with the researcher's `token`. */
+export async function showReplay(api, sessionId, list, token) {
   const { data } = await api("GET", `/sessions/${sessionId}/timeline`);
   const signature = JSON.stringify([
     sessionId,
@@ -88,6 +102,8 @@ export async function showReplay(api, sessionId, list) {
   ]);
   if (list.dataset.signature === signature) return;
   list.dataset.signature = signature;
-  list.replaceChildren(...data.entries.map((e) => entryItem(e, data.true_phi)));
+  playing?.view.dispose();
+  playing = null;
+  list.replaceChildren(...data.entries.map((e) => entryItem(e, data.true_phi, token)));
   list.dataset.session = sessionId;
 }

@@ -71,7 +71,9 @@ def test_short_error_is_the_last_line_without_paths() -> None:
 
 
 def _session(client: TestClient, researcher: dict[str, str]) -> tuple[str, dict[str, str]]:
-    study = client.post("/api/v1/studies", json=preference_study(), headers=researcher).json()
+    study = client.post(
+        "/api/v1/studies", json=preference_study(clips="video"), headers=researcher
+    ).json()
     r = client.post(f"/api/v1/studies/{study['id']}/join", json={})
     assert r.status_code == 201
     return r.json()["session_id"], {"Authorization": f"Bearer {r.json()['token']}"}
