@@ -118,3 +118,38 @@ def box(page: Any, selector: str) -> dict[str, float]:
     )
     assert result is not None, f"no element {selector}"
     return result
+
+
+def assert_clip_draws(page: Any, frame: str, kind: str = "canvas") -> None:
+    """The clip in `frame` (a .clip-frame) is shown as `kind` ("canvas": drawn by the
+    page's three.js renderer; "video": an MP4), its clock moves, and (a canvas) what is
+    on screen is a picture, not a blank."""
+    page.wait_for_function(
+        "([sel, kind]) => { const f = document.querySelector(sel); "
+        "return f && f.clipView && f.clipView.kind === kind && f.clipView.element; }",
+        arg=[frame, kind],
+        timeout=30_000,
+    )
+    if kind == "video":
+        assert_video_plays(page, f"{frame} video")
+        return
+    t0 = page.evaluate("(sel) => document.querySelector(sel).clipView.currentTime", frame)
+    page.wait_for_function(
+        "([sel, t0]) => document.querySelector(sel).clipView.currentTime !== t0",
+        arg=[frame, t0],
+        timeout=15_000,
+    )
+    assert_not_blank(page, f"{frame} canvas")
+
+
+def assert_not_blank(page: Any, selector: str) -> None:
+    """A screenshot of the element (what the compositor shows) has many colours."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    png = page.locator(selector).screenshot()
+    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).reshape(-1, 3)
+    colours = len(np.unique(pixels, axis=0))
+    assert colours > 50 and pixels.std() > 10, (selector, colours, float(pixels.std()))

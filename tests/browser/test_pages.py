@@ -14,6 +14,7 @@ from tests.browser.helpers import (
     DESKTOP,
     PHONE,
     Gate,
+    assert_clip_draws,
     box,
     join_with_keyboard,
     log_in,
@@ -45,16 +46,15 @@ def walk_pages(page: Any, server: ServerProcess, visit: Callable[[str], None]) -
     visit("preparing")
     gate.open()
     wait_for_query(page, None)
-    page.wait_for_function("() => document.getElementById('step-video').readyState >= 2")
+    assert_clip_draws(page, "#step-frame")
     visit("feedback")
     page.keyboard.press("ArrowRight")
     wait_done(page)
     visit("thank-you")
     join_with_keyboard(page, server, preference_study)
     wait_for_query(page, None)
-    page.wait_for_function(
-        "() => [...document.querySelectorAll('#pref-clips video')].every((v) => v.readyState >= 2)"
-    )
+    for n in (1, 2):
+        assert_clip_draws(page, f"#pref-clips .clip-frame:nth-child({n})")
     visit("preference")
     page.keyboard.press("t")
     wait_done(page)
@@ -149,15 +149,18 @@ def test_phone_shows_clips_and_answers_without_scrolling(
     )
     join_with_keyboard(page, server, feedback_study)
     wait_for_query(page, None)
-    assert_on_screen(page, ["#step-video", "#feedback-view .choices button"])
+    assert_clip_draws(page, "#step-frame")
+    assert_on_screen(page, ["#step-frame canvas", "#feedback-view .choices button"])
     assert page.locator("#feedback-view .choices button").count() == 3
     page.keyboard.press("ArrowRight")
     wait_done(page)
 
     join_with_keyboard(page, server, preference_study)
     wait_for_query(page, None)
-    assert page.locator("#pref-clips video").count() == 2
-    assert_on_screen(page, ["#pref-clips video", "#pref-choices button"])
+    for n in (1, 2):
+        assert_clip_draws(page, f"#pref-clips .clip-frame:nth-child({n})")
+    assert page.locator("#pref-clips canvas").count() == 2
+    assert_on_screen(page, ["#pref-clips canvas", "#pref-choices button"])
     # One above the other, each (nearly) the width of the page.
     clips = [box(page, f"#pref-clips .clip-frame:nth-child({n})") for n in (1, 2)]
     assert clips[1]["top"] >= clips[0]["bottom"]

@@ -11,7 +11,7 @@ from tests.browser.conftest import ServerProcess, screenshot
 from tests.browser.helpers import (
     QUERY_TIMEOUT_MS,
     Gate,
-    assert_video_plays,
+    assert_clip_draws,
     box,
     join_with_keyboard,
     wait_for_query,
@@ -44,7 +44,7 @@ def test_feedback_and_preferences_keyboard_only(server: ServerProcess, page: Any
     for i, key in enumerate(keys):
         query = wait_for_query(page, query)
         seen.append(query)
-        assert_video_plays(page, "#step-video")
+        assert_clip_draws(page, "#step-frame")
         if i == 0:
             screenshot(page, "participant-feedback")
         page.keyboard.press(key)
@@ -65,7 +65,7 @@ def test_feedback_and_preferences_keyboard_only(server: ServerProcess, page: Any
         query = wait_for_query(page, query)
         pref_seen.append(query)
         for n in (1, 2):
-            assert_video_plays(page, f"#pref-clips .clip-frame:nth-child({n}) video")
+            assert_clip_draws(page, f"#pref-clips .clip-frame:nth-child({n})")
         if i == 0:
             screenshot(page, "participant-preference")
         page.keyboard.press(key)

@@ -25,6 +25,7 @@ export class ClipView {
   /** `frame`: the element the clip fills; `label`: its accessible name. */
   constructor(frame, label) {
     this.frame = frame;
+    frame.clipView = this; // what tests and assistive tools read: kind, currentTime
     this.label = label;
     this.player = null;
     this.video = null;
