@@ -16,7 +16,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from tests.browser.conftest import ARTIFACTS, ServerProcess, screenshot
-from tests.browser.helpers import assert_video_plays, log_in
+from tests.browser.helpers import assert_clip_draws, log_in
 from tests.browser.test_pages import axe_violations, describe
 
 pytestmark = pytest.mark.browser
@@ -88,9 +88,12 @@ def test_replay_lists_each_query_with_its_clips_and_answer(
     for i, (entry, want) in enumerate(zip(timeline["entries"], ANSWERS, strict=True)):
         item = items.nth(i)
         assert item.get_attribute("data-query") == entry["query_id"]
-        # The clips are the ones the participant got, at the same URLs.
-        srcs = item.locator("video").evaluate_all("(vs) => vs.map((v) => v.getAttribute('src'))")
-        assert srcs == [c["url"] for c in entry["clips"]]
+        # The clips are the ones the participant got: state clips, one stage each.
+        assert item.locator(".replay-stage").count() == len(entry["clips"])
+        formats = item.locator(".replay-stage").evaluate_all(
+            "(s) => s.map((x) => x.dataset.format)"
+        )
+        assert formats == [c["format"] for c in entry["clips"]] == ["state"] * len(entry["clips"])
         assert item.locator("[data-answer]").get_attribute("data-answer") == want["kind"]
         text = item.inner_text()
         assert "3.0 s" in text
@@ -103,13 +106,15 @@ def test_replay_lists_each_query_with_its_clips_and_answer(
             )
         else:
             assert chosen.count() == 0 and "tie" in text
-    first = "#replay > li:first-child video"
-    page.evaluate("(sel) => document.querySelector(sel).play()", first)
-    assert_video_plays(page, first)
-    page.wait_for_function(
-        "() => [...document.querySelectorAll('#replay video')].every((v) => v.readyState >= 2)",
-        timeout=30_000,
-    )
+    # A clip plays when asked, drawn by the participant page's renderer; asking for
+    # another stops the first (one WebGL context at a time).
+    first = "#replay > li:first-child .replay-stage"
+    page.click(f"{first} .replay-play")
+    assert_clip_draws(page, first, "canvas")
+    second = "#replay > li:nth-child(2) .replay-stage"
+    page.click(f"{second} .replay-play")
+    assert_clip_draws(page, second, "canvas")
+    assert page.locator("#replay canvas").count() == 1
     assert page.js_errors == [] and page.console_errors == []
     serious = axe_violations(page)
     assert not serious, describe(serious)
