@@ -17,6 +17,12 @@ Two parts:
 - capacity: levels of N participants in a mode-'both' study until the p95 of all
   waits passes 1 s (`participants_served` is the last level under it).
 
+`--clips browser` (default) runs studies whose clips the page draws (the server only
+simulates; each participant downloads its state clips and, once, the scene, as the page
+does); `--clips video` runs the same with MP4s rendered by the server. Besides the waits
+it reports the server's CPU per answer, the clips' size on the wire and how often the
+next query was ready before the answer that led to it arrived.
+
 Every study uses the speed features (docs/server.md, "Never waiting"): a pool of N
 ready sessions, 8 shared start states with true φ on the candidates (so clips are
 shared through the cache), preference queries planned one answer ahead; `--plain`
@@ -28,6 +34,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import sqlite3
 import time
 from datetime import datetime
 from pathlib import Path
@@ -40,7 +47,7 @@ from tests.support.harness import Served, serve_subprocess
 
 P95_GOAL_S = 1.0
 """The capacity criterion: p95 wait of all answers at a concurrency level."""
-LEVELS = (1, 2, 4, 8, 12, 16, 20, 24, 32, 40)
+LEVELS = (1, 2, 4, 8, 12, 16, 20, 24, 32, 40, 48, 64, 80, 100, 128, 160)
 START_STATES = 8
 """Shared start states of the bench's studies (`speed.start_states`)."""
 
@@ -50,7 +57,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--participants", type=int, default=20, help="the mix: half feedback, half preference"
     )
     parser.add_argument("--steps", type=int, default=10, help="queries per session in the mix")
-    parser.add_argument("--max-participants", type=int, default=40, help="capacity levels")
+    parser.add_argument(
+        "--max-participants", type=int, default=160, help="the largest capacity level"
+    )
+    parser.add_argument(
+        "--clips",
+        choices=("browser", "video"),
+        default="browser",
+        help="clips the page draws from streamed poses, or MP4s the server renders",
+    )
     parser.add_argument(
         "--level-budget", type=int, default=8, help="queries per session at each level"
     )
@@ -78,9 +93,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         steps=args.steps,
         max_participants=args.max_participants,
         level_budget=args.level_budget,
-        behaviour=Behaviour(watch=args.watch == "full", decide_s=args.think_s),
+        behaviour=Behaviour(watch=args.watch == "full", decide_s=args.think_s, fetch_clips=True),
         render_workers=args.render_workers,
         speed=not args.plain,
+        clips=args.clips,
     )
 
 
@@ -103,7 +119,7 @@ def _models_dir() -> Path | None:
 
 
 def study_body(
-    name: str, mode: str, budget: int, pool: int, seed: int, speed: bool
+    name: str, mode: str, budget: int, pool: int, seed: int, speed: bool, clips: str = "browser"
 ) -> dict[str, Any]:
     """A wipe study of the bench: 3x3 grid, 2-way preferences; with `speed`, a pool of
     `pool` sessions, shared start states, true φ on the candidates, planned ahead."""
@@ -116,6 +132,7 @@ def study_body(
         "budget": budget,
         "n_way": 2,
         "seed": seed,
+        "clips": clips,
     }
     if speed:
         body["true_phi"] = {"kind": "candidates"}
@@ -174,12 +191,16 @@ def _simulate_together(
 
 
 def _mix(
-    srv: Served, participants: int, steps: int, behaviour: Behaviour, speed: bool
+    srv: Served, participants: int, steps: int, behaviour: Behaviour, speed: bool, clips: str
 ) -> dict[str, Any]:
     half = max(1, participants // 2)
-    fb = srv.create_study(study_body("bench mix feedback", "feedback", steps, half, 1, speed))
+    fb = srv.create_study(
+        study_body("bench mix feedback", "feedback", steps, half, 1, speed, clips)
+    )
     pref = srv.create_study(
-        study_body("bench mix preference", "preference", steps, participants - half, 2, speed)
+        study_body(
+            "bench mix preference", "preference", steps, participants - half, 2, speed, clips
+        )
     )
     prepared_s = wait_for_pools(srv, [fb, pref])
     t0 = time.perf_counter()
@@ -202,6 +223,8 @@ def _mix(
         "clip_cache": {k: cache[k] for k in ("clips", "cached_clips")},
         "answers": sum(r.answers for r in runs),
         "errors": [r.error for r in runs if r.error],
+        "clip_bytes": [b for r in runs for b in r.clip_bytes],
+        "ready_before_answer_rate": ready_before_answer_rate(srv, [r.session_id for r in runs]),
         "pool_prepared_s": prepared_s,
         "seconds": round(time.perf_counter() - t0, 1),
         "controller": fb_runs[0].controller if fb_runs else None,
@@ -211,12 +234,18 @@ def _mix(
 
 
 def _levels(
-    srv: Served, max_participants: int, budget: int, behaviour: Behaviour, speed: bool
+    srv: Served,
+    max_participants: int,
+    budget: int,
+    behaviour: Behaviour,
+    speed: bool,
+    clips: str,
 ) -> tuple[int, list[dict[str, Any]]]:
     served, results = 0, []
     for n in (n for n in LEVELS if n <= max_participants):
         # The demo's mix: feedback steps and 2-way preferences interleaved.
-        study = srv.create_study(study_body(f"bench {n} participants", "both", budget, n, n, speed))
+        body = study_body(f"bench {n} participants", "both", budget, n, n, speed, clips)
+        study = srv.create_study(body)
         prepared_s = wait_for_pools(srv, [study])
         lt = time.perf_counter()
         (runs,) = _simulate_together(srv, [(study, n)], 100 * n, behaviour)
@@ -234,6 +263,9 @@ def _levels(
                 # Not part of the criterion (no answer precedes it), reported as is.
                 "first_query_p95_s": _p([r.first_wait for r in runs if r.first_wait], 95),
                 "clip_cache_hit_rate": _pool(srv, study)["clip_cache_hit_rate"],
+                "ready_before_answer_rate": ready_before_answer_rate(
+                    srv, [r.session_id for r in runs]
+                ),
                 "pool_prepared_s": prepared_s,
                 "seconds": round(time.perf_counter() - lt, 1),
             }
@@ -243,6 +275,30 @@ def _levels(
             break
         served = n
     return served, results
+
+
+def ready_before_answer_rate(srv: Served, sessions: list[str]) -> float | None:
+    """Of the answers in `sessions` that had a next query, the share whose next query's
+    clips were all stored before the answer arrived (the server's own clock: clip rows'
+    created_at against the answer's received_at), read from the server's SQLite store."""
+    db = srv.root / "data" / "coachlab.db"
+    if not sessions or not db.is_file():
+        return None
+    marks = ",".join("?" * len(sessions))
+    sql = f"""
+        SELECT a.received_at, (
+            SELECT MAX(c.created_at) FROM clips c WHERE c.query_id = (
+                SELECT q2.id FROM queries q2
+                WHERE q2.session_id = a.session_id AND q2.seq > q.seq
+                  AND q2.status IN ('ready', 'answered')
+                ORDER BY q2.seq LIMIT 1))
+        FROM answers a JOIN queries q ON q.id = a.query_id
+        WHERE a.session_id IN ({marks})"""
+    with sqlite3.connect(db) as conn:
+        rows = [(got, ready) for got, ready in conn.execute(sql, sessions) if ready is not None]
+    if not rows:
+        return None
+    return round(sum(ready <= got for got, ready in rows) / len(rows), 4)
 
 
 def _load() -> list[float] | None:
@@ -260,8 +316,9 @@ def run_bench(
     behaviour: Behaviour | None = None,
     render_workers: int = 2,
     speed: bool = True,
+    clips: str = "browser",
 ) -> dict[str, Any]:
-    behaviour = behaviour or Behaviour(watch=True, decide_s=0.5)
+    behaviour = behaviour or Behaviour(watch=True, decide_s=0.5, fetch_clips=True)
     models = _models_dir()
     t0 = time.perf_counter()
     load_before = _load()
@@ -269,9 +326,10 @@ def run_bench(
     with serve_subprocess(
         models_dir=models, serve_args=("--no-pretrain", "--render-workers", str(render_workers))
     ) as srv:
-        mix = _mix(srv, participants, steps, behaviour, speed)
-        print(f"bench api mix: { {k: v for k, v in mix.items() if not k.startswith('all_')} }")
-        served, levels = _levels(srv, max_participants, level_budget, behaviour, speed)
+        mix = _mix(srv, participants, steps, behaviour, speed, clips)
+        shown = {k: v for k, v in mix.items() if not k.startswith("all_") and k != "clip_bytes"}
+        print(f"bench api mix: {shown}", flush=True)
+        served, levels = _levels(srv, max_participants, level_budget, behaviour, speed, clips)
     # The server and its render workers have exited and been waited for: their CPU time.
     cpu1 = os.times()
     server_cpu_s = (cpu1.children_user + cpu1.children_system) - (
@@ -285,6 +343,10 @@ def run_bench(
         "mix": {k: mix[k] for k in ("answers", "errors", "seconds", "controller", "clip_cache")},
         "server_cpu_s": round(server_cpu_s, 1),
         "server_cpu_s_per_answer": round(server_cpu_s / answers, 3) if answers else None,
+        "server_cpu_per_answer_ms": round(1000 * server_cpu_s / answers, 1) if answers else None,
+        "clip_bytes_p50": int(np.median(mix["clip_bytes"])) if mix["clip_bytes"] else None,
+        "ready_before_answer_rate": mix["ready_before_answer_rate"],
+        "clips": clips,
         "levels": levels,
         "participant_behaviour": {
             "watch": "full" if behaviour.watch else "none",
@@ -309,7 +371,7 @@ def run_bench(
             }
             if speed
             else "none (--plain)",
-            "render": "320x240",
+            "render": "state clips (the page draws them)" if clips == "browser" else "320x240 MP4",
             "render_workers": render_workers,
             "models": "default models dir" if models is not None else "none (expert P)",
         },

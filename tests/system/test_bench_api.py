@@ -19,6 +19,9 @@ KEYS = (
     "join_spread_s",
     "clip_cache_hit_rate",
     "participants_served",
+    "server_cpu_per_answer_ms",
+    "clip_bytes_p50",
+    "ready_before_answer_rate",
 )
 
 
@@ -52,9 +55,12 @@ def test_a_tiny_fast_run_writes_every_key() -> None:
         steps=2,
         max_participants=1,
         level_budget=2,
-        behaviour=Behaviour(watch=False, decide_s=0.0),
+        behaviour=Behaviour(watch=False, decide_s=0.0, fetch_clips=True),
     )
     assert all(k in out for k in KEYS), sorted(out)
+    # The page's clips: state clips downloaded as the page does, small on the wire.
+    assert out["clips"] == "browser" and 0 < out["clip_bytes_p50"] <= 16 * 1024
+    assert 0.0 <= out["ready_before_answer_rate"] <= 1.0
     assert out["mix"]["errors"] == []
     # Both participants found a prepared session: each got a first query.
     assert out["first_query_p95_s"] is not None and out["join_spread_s"] is not None
