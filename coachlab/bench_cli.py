@@ -30,9 +30,16 @@ def _benchmarks(root: Path) -> dict[str, ModuleType]:
     """name -> module exposing add_arguments(parser) and run(args) -> dict."""
     if str(root) not in sys.path:
         sys.path.insert(0, str(root))
-    from bench import api, flood, load, render, sim
+    from bench import api, flood, load, page, render, sim
 
-    return {"sim": sim, "render": render, "load": load, "api": api, "flood": flood}
+    return {
+        "sim": sim,
+        "render": render,
+        "load": load,
+        "api": api,
+        "flood": flood,
+        "page": page,
+    }
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -204,7 +204,9 @@ def gl_camera(m: mujoco.MjModel, data: mujoco.MjData, cam: mujoco.MjvCamera) -> 
     mujoco.mjv_updateScene(
         m, data, mujoco.MjvOption(), None, cam, int(mujoco.mjtCatBit.mjCAT_ALL), scn
     )
-    c = scn.camera[0]
+    # MuJoCo draws a mono view from the average of its two stereo eyes (camera[0] alone
+    # is the left eye, half an inter-pupil distance to the side).
+    c = mujoco.mjv_averageCamera(scn.camera[0], scn.camera[1])
     return {
         "pos": _f(c.pos),
         "forward": _f(c.forward),

@@ -59,7 +59,23 @@ class Segmenter:
         seg: NDArray[np.int32] = self.renderer.render()
         return seg
 
-    def classes(self, data: mujoco.MjData, camera: str, manifest: dict[str, Any]) -> NDArray[np.uint8]:
+    def drawn_alone(
+        self, data: mujoco.MjData, camera: str, kind: str, objid: int
+    ) -> NDArray[np.int32]:
+        """The segmentation of one object drawn alone (everything else moved out of view),
+        so its silhouette shows unoccluded where MuJoCo projects it."""
+        self.renderer.update_scene(data, camera=CAMERA_PRESETS[camera].mjv_camera())
+        scn = self.renderer.scene
+        for i in range(scn.ngeom):
+            g = scn.geoms[i]
+            if not (g.objtype == _OBJTYPES[kind] and g.objid == objid):
+                g.pos[:] = (0.0, 0.0, -1e4)
+        seg: NDArray[np.int32] = self.renderer.render()
+        return seg
+
+    def classes(
+        self, data: mujoco.MjData, camera: str, manifest: dict[str, Any]
+    ) -> NDArray[np.uint8]:
         """(H, W) class ids (manifest `classes`; 0: background or unlisted objects)."""
         seg = self.raw(data, camera)
         out = np.zeros(seg.shape[:2], np.uint8)

@@ -6,7 +6,9 @@ quaternion, float32) of every moving body of the task's manifest (`weld_roots`),
 force the EGL clip would show, the press aim, and the wiped-cells mask of a feedback
 step; its JSON header names the manifest, the camera, the grid and the goal disc, and
 the positions of world objects that differ from the manifest's (the desk top at this
-world's height, the goal and target markers). About 12 KB for a 3 s clip.
+world's height, the goal and target markers): `overrides` from the first frame, and
+`override_changes` ([frame, overrides] where a marker moves during the clip, as the
+goal does when a planner step starts). About 12 KB for a 3 s clip.
 
 Wire format (little-endian throughout):
 
@@ -63,7 +65,8 @@ class StateFrame:
     wiped: int
     """Bitmask of wiped cells (bit r*cols + c); 0 without a grid."""
     constants: dict[str, Any]
-    """What stays fixed over a clip (camera, grid, goal, overrides): checked per frame."""
+    """What stays fixed over a clip (camera, grid, goal; checked per frame) and the world
+    objects' positions (`overrides`, which may change: recorded where they do)."""
 
 
 @dataclass(frozen=True)
@@ -229,6 +232,15 @@ def encode_state_clip(frames: list[StateFrame], fps: int) -> bytes:
     """The wire bytes of `frames` (see the module docstring)."""
     first = frames[0].constants
     task = str(first["task"])
+    fixed = {k: v for k, v in first.items() if k != "overrides"}
+    changes: list[list[Any]] = []
+    last = first["overrides"]
+    for k, f in enumerate(frames):
+        if {key: v for key, v in f.constants.items() if key != "overrides"} != fixed:
+            raise ValueError(f"frame {k} changes what a clip keeps fixed: {f.constants}")
+        if f.constants["overrides"] != last:
+            last = f.constants["overrides"]
+            changes.append([k, last])
     n_bodies = frames[0].poses.shape[0]
     header = {
         "format": "coachlab-state-clip",
@@ -243,6 +255,7 @@ def encode_state_clip(frames: list[StateFrame], fps: int) -> bytes:
         "goal_xy": first["goal_xy"],
         "desk_height": first["desk_height"],
         "overrides": first["overrides"],
+        "override_changes": changes,
     }
     if len(header["bodies"]) != n_bodies:
         raise ValueError(f"frames have {n_bodies} bodies, the manifest {len(header['bodies'])}")

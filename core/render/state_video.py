@@ -77,21 +77,33 @@ class StatePoser:
         m = self.scene.model
         self._ref_geom_pos = m.geom_pos.copy()
         self._ref_site_pos = m.site_pos.copy()
+        self._changes: list[tuple[int, dict[str, dict[str, list[float]]]]] = []
+        self._placed = 0
 
     def prepare(self, clip: DecodedStateClip) -> None:
         """The world of this clip: its overrides (desk height, markers)."""
-        m, h = self.scene.model, clip.header
+        h = clip.header
+        self._changes = [(0, h["overrides"])] + [(int(k), ov) for k, ov in h["override_changes"]]
+        self._placed = 0
+        self.scene.desk_height = float(h["desk_height"])
+        self._place(h["overrides"])
+
+    def _place(self, overrides: dict[str, dict[str, list[float]]]) -> None:
+        m = self.scene.model
         m.geom_pos[:] = self._ref_geom_pos
         m.site_pos[:] = self._ref_site_pos
-        for i, pos in h["overrides"].get("geom", {}).items():
+        for i, pos in overrides.get("geom", {}).items():
             m.geom_pos[int(i)] = pos
-        for i, pos in h["overrides"].get("site", {}).items():
+        for i, pos in overrides.get("site", {}).items():
             m.site_pos[int(i)] = pos
-        self.scene.desk_height = float(h["desk_height"])
         mujoco.mj_forward(m, self.scene.data)  # world-body geoms and sites, lights
 
     def pose(self, clip: DecodedStateClip, k: int) -> None:
         """Frame `k`'s poses: every body, geom and site on a moving weld root."""
+        now = max(j for j, (at, _) in enumerate(self._changes) if at <= k)
+        if now != self._placed:  # a marker moved (frames may be skipped: the latest wins)
+            self._placed = now
+            self._place(self._changes[now][1])
         d, r = self.scene.data, self.rigid
         root_pos = dict.fromkeys([0], np.zeros(3))
         root_quat = dict.fromkeys([0], np.array([1.0, 0, 0, 0]))

@@ -29,6 +29,11 @@ CHROMIUM_ARGS = [
     "--disable-component-update",
     "--disable-sync",
     "--autoplay-policy=no-user-gesture-required",
+    # WebGL2 without a GPU: ANGLE on SwiftShader (the state-clip player, test_fidelity.py).
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+    "--enable-webgl",
+    "--ignore-gpu-blocklist",
 ]
 
 

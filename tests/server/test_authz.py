@@ -408,17 +408,30 @@ def test_security_headers_on_pages(client: TestClient, page: str) -> None:
 
 def test_pages_use_only_external_module_scripts(client: TestClient) -> None:
     """What the CSP allows: every <script> is an ES module from /static, none inline but
-    the import map (allowed by its hash; it maps "three" onto /static), no inline event
-    handlers; every script it names is served (as JavaScript, nosniff)."""
+    the import map (allowed by its hash; byte-identical on every page; it maps "three" onto
+    /static), no inline event handlers; every script it names is served (as JavaScript,
+    nosniff)."""
     import json
     import re
 
+    from server.routes.pages import import_map_hashes
+
     web = Path(__file__).resolve().parents[2] / "web"
+    import_maps: set[str] = set()
+    csp = client.get("/").headers["content-security-policy"]
+    for digest in import_map_hashes():
+        assert digest in csp
+    three = client.get("/static/vendor/three/three.module.js")
+    assert three.status_code == 200 and "javascript" in three.headers["content-type"]
     for html in web.glob("*.html"):
         text = html.read_text()
         scripts = re.findall(r"<script\b([^>]*)>(.*?)</script>", text, flags=re.S | re.I)
+        maps = [inner for attrs, inner in scripts if attrs.strip() == 'type="importmap"']
+        assert len(maps) <= 1, f"more than one import map in {html.name}"
+        import_maps.update(maps)
         for attrs, inner in scripts:
             if attrs.strip() == 'type="importmap"':
+                assert set(json.loads(inner)["imports"]) == {"three"}, html.name
                 for target in json.loads(inner)["imports"].values():
                     assert target.startswith("/static/"), (html.name, target)
                     assert client.get(target).status_code == 200, target
@@ -431,9 +444,11 @@ def test_pages_use_only_external_module_scripts(client: TestClient) -> None:
             assert r.status_code == 200 and "javascript" in r.headers["content-type"]
         assert not re.search(r"\son[a-z]+\s*=", text, flags=re.I), f"inline handler: {html.name}"
         assert "javascript:" not in text
+    assert len(import_maps) == 1, "the pages' import maps differ (one CSP hash each)"
     for js in (web / "js").rglob("*.js"):  # imports stay on /static (the CSP's 'self')
         for spec in re.findall(r"""(?:import|from)\s*\(?\s*['"]([^'"]+)['"]""", js.read_text()):
-            assert spec.startswith(("./", "../", "/static/")) or spec == "three", (js.name, spec)
+            # "three" is the one bare specifier: the import map resolves it to /static.
+            assert spec == "three" or spec.startswith(("./", "../", "/static/")), (js.name, spec)
         assert "eval(" not in js.read_text() and "new Function" not in js.read_text()
 
 

@@ -66,7 +66,11 @@ export function insetCamera(manifest, presetName) {
     update(anchor) {
       if (inset.anchor === "fixed" || !anchor) point.set(0, 0, 0);
       else point.copy(anchor);
-      const lookat = [point.x + inset.offset[0], point.y + inset.offset[1], point.z + inset.offset[2]];
+      const lookat = [
+        point.x + inset.offset[0],
+        point.y + inset.offset[1],
+        point.z + inset.offset[2],
+      ];
       poseCamera(cam, orbitPose(lookat, inset.distance, inset.azimuth, inset.elevation));
     },
   };

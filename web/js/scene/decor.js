@@ -3,7 +3,8 @@
 // shadow mark of the contact inset, the tool's force tint and the force bar.
 
 import * as THREE from "three";
-import { LAYER_SHADOW, linearColor } from "./manifest.js";
+import { LAYER_SHADOW } from "./manifest.js";
+import { litMaterial } from "./material.js";
 
 const SEG = 16;
 
@@ -17,16 +18,11 @@ export function forceRgba(force, f) {
   return { none: f.none_rgba, safe: f.safe_rgba, unsafe: f.unsafe_rgba }[forceBand(force, f)];
 }
 
+let lighting = null;
+
 function decorMaterial(rgba, emission) {
   // MuJoCo's decor geoms: no specular, `emission` times their colour added to the light.
-  const color = linearColor(rgba);
-  return new THREE.MeshLambertMaterial({
-    color,
-    emissive: color.clone().multiplyScalar(emission),
-    transparent: rgba[3] < 1,
-    opacity: rgba[3],
-    depthWrite: rgba[3] >= 1,
-  });
+  return litMaterial(lighting, rgba, emission);
 }
 
 const unitBox = new THREE.BoxGeometry(2, 2, 2);
@@ -50,7 +46,8 @@ function disc(radius, halfHeight, material) {
  * The 3D decorations of one clip: `group` goes into the scene, `shadow` (its own layer)
  * follows the tool; `update(frame)` sets the wiped tiles.
  */
-export function buildDecor(manifest, header) {
+export function buildDecor(manifest, header, lights) {
+  lighting = lights;
   const d = manifest.decor;
   const group = new THREE.Group();
   group.name = "decor";
@@ -84,10 +81,22 @@ export function buildDecor(manifest, header) {
       const bx = sx / 2;
       const by = sy / 2;
       for (const [p, h] of [
-        [[cx - bx + w, cy, zz], [w, by, t]],
-        [[cx + bx - w, cy, zz], [w, by, t]],
-        [[cx, cy - by + w, zz], [bx, w, t]],
-        [[cx, cy + by - w, zz], [bx, w, t]],
+        [
+          [cx - bx + w, cy, zz],
+          [w, by, t],
+        ],
+        [
+          [cx + bx - w, cy, zz],
+          [w, by, t],
+        ],
+        [
+          [cx, cy - by + w, zz],
+          [bx, w, t],
+        ],
+        [
+          [cx, cy + by - w, zz],
+          [bx, w, t],
+        ],
       ]) {
         const b = box(p, h, mat);
         b.renderOrder = 2;
@@ -101,7 +110,13 @@ export function buildDecor(manifest, header) {
       if (grid.current) {
         const [ax, ay] = center(grid.current[0], grid.current[1]);
         const [bx, by] = center(grid.target[0], grid.target[1]);
-        group.add(arrow([ax, ay, z + 0.004], [ax + 0.75 * (bx - ax), ay + 0.75 * (by - ay), z + 0.004], g.arrow_rgba));
+        group.add(
+          arrow(
+            [ax, ay, z + 0.004],
+            [ax + 0.75 * (bx - ax), ay + 0.75 * (by - ay), z + 0.004],
+            g.arrow_rgba,
+          ),
+        );
       }
     }
   }
@@ -251,7 +266,8 @@ export function buildForceBar(w, h, f) {
   const y1 = h - Math.floor(h / 10);
   const span = y1 - y0;
   const text = Math.max(8, Math.floor(h / 24));
-  const frac = (v) => (!Number.isFinite(v) || v <= 0 ? 0 : Math.min(1, Math.sqrt(v / f.full_scale)));
+  const frac = (v) =>
+    !Number.isFinite(v) || v <= 0 ? 0 : Math.min(1, Math.sqrt(v / f.full_scale));
   const row = (v) => y1 - Math.round(span * frac(v));
   hud.rect(Math.max(0, x0 - 5 - 3 * text), Math.max(0, y0 - text), w, Math.min(h, y1 + 4), PANEL);
   hud.rect(x0, row(f.safe_max), x1, row(f.contact_min), BAND);
@@ -290,7 +306,9 @@ export function buildForceBar(w, h, f) {
         return;
       }
       const y = Math.min(Math.max(row(nominal), y0 + 2), y1 - 3);
-      aim.forEach((a, k) => a.set(Math.max(0, x0 - 2 - k), y - k, Math.max(0, x0 - 2 - k) + 1, y + k + 1));
+      aim.forEach((a, k) =>
+        a.set(Math.max(0, x0 - 2 - k), y - k, Math.max(0, x0 - 2 - k) + 1, y + k + 1),
+      );
       aimLine.set(x0, y, x1, y + 1);
       aimLabel.set(x0 - 7, y);
     },

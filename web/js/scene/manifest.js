@@ -61,7 +61,10 @@ export function geomGeometry(type, size, meshes, meshId, segments = SEGMENTS) {
       return cached(`plane:${sx}:${sy}`, () => new THREE.PlaneGeometry(sx, sy));
     }
     case "sphere":
-      return cached(`sphere:${a}:${segments}`, () => new THREE.SphereGeometry(a, segments, segments / 2));
+      return cached(
+        `sphere:${a}:${segments}`,
+        () => new THREE.SphereGeometry(a, segments, segments / 2),
+      );
     case "ellipsoid":
       return cached(`ellipsoid:${a}:${b}:${c}:${segments}`, () =>
         new THREE.SphereGeometry(1, segments, segments / 2).scale(a, b, c),

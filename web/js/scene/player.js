@@ -6,7 +6,8 @@ import * as THREE from "three";
 import { checkClipAgainstManifest, decodeClip } from "./clip.js";
 import { buildDecor, buildForceBar, forceRgba } from "./decor.js";
 import { insetCamera, insetSize, mainCamera } from "./camera.js";
-import { LAYER_ARM, LAYER_SHADOW, applyOverrides, buildScene, linearColor } from "./manifest.js";
+import { LAYER_ARM, LAYER_SHADOW, applyOverrides, buildScene } from "./manifest.js";
+import { litMaterial, makeLighting, setColor, setupLighting } from "./material.js";
 
 const manifests = new Map(); // URL -> Promise<{ manifest, digest }>
 
@@ -49,8 +50,6 @@ function loadManifest(url, headers) {
   return p;
 }
 
-const PI = Math.PI; // three's Lambert divides by pi; MuJoCo's lights do not
-
 export class ClipPlayer {
   constructor(canvas, opts = {}) {
     this.canvas = canvas;
@@ -79,6 +78,7 @@ export class ClipPlayer {
     this.renderer.outputColorSpace = THREE.LinearSRGBColorSpace;
     this.renderer.autoClear = false;
     this.renderer.shadowMap.enabled = false;
+    this.renderer.info.autoReset = false; // renderer.info counts one whole frame (all passes)
     this._size = [0, 0];
     this._resize();
     if (typeof ResizeObserver !== "undefined") {
@@ -127,17 +127,7 @@ export class ClipPlayer {
     const rgba = obj.rgba;
     const tool = obj.kind === "geom" && obj.id === this.manifest.tool_geom;
     const key = tool ? "tool" : rgba.join(",");
-    if (!this._materials.has(key)) {
-      this._materials.set(
-        key,
-        new THREE.MeshLambertMaterial({
-          color: linearColor(rgba),
-          transparent: rgba[3] < 1,
-          opacity: rgba[3],
-          side: obj.type === "plane" ? THREE.FrontSide : THREE.FrontSide,
-        }),
-      );
-    }
+    if (!this._materials.has(key)) this._materials.set(key, litMaterial(this._lighting, rgba));
     return this._materials.get(key);
   }
 
@@ -146,29 +136,19 @@ export class ClipPlayer {
     this.manifest = manifest;
     this.clip = clip;
     this._materials = new Map();
+    this._lighting = makeLighting();
+    this._aim = setupLighting(this._lighting, manifest);
     const scene = new THREE.Scene();
     scene.background = new THREE.Color(0, 0, 0);
     const built = buildScene(manifest, (o) => this._material(o));
     applyOverrides(built.objects, clip.header.overrides);
+    this._built = built;
+    this._overridesAt = -1;
     scene.add(built.world);
     this._roots = manifest.bodies.map((b) => built.roots.get(b.id));
     for (const g of this._roots) scene.add(g);
     this._anchor = manifest.anchors?.tool;
-    if (this.mode === "color") {
-      const amb = manifest.headlight.active ? manifest.headlight.ambient : [0, 0, 0];
-      const ambient = manifest.lights.reduce((s, l) => s.map((v, i) => v + l.ambient[i]), amb);
-      scene.add(new THREE.AmbientLight(linearColor(ambient), PI));
-      for (const l of manifest.lights) {
-        const d = new THREE.DirectionalLight(linearColor(l.diffuse), PI);
-        d.position.set(-l.dir[0], -l.dir[1], -l.dir[2]);
-        scene.add(d, d.target);
-      }
-      if (manifest.headlight.active) {
-        this._head = new THREE.DirectionalLight(linearColor(manifest.headlight.diffuse), PI);
-        scene.add(this._head, this._head.target);
-      }
-      this._toolMaterial = this._materials.get("tool") || null;
-    }
+    this._toolMaterial = this.mode === "color" ? this._materials.get("tool") || null : null;
     this.scene = scene;
     this.camera = mainCamera(manifest, clip.header.camera);
     this.camera.layers.enable(LAYER_ARM);
@@ -178,7 +158,7 @@ export class ClipPlayer {
       if (!this._inset.inset.xray) c.layers.enable(LAYER_ARM);
       if (this._inset.inset.shadow) c.layers.enable(LAYER_SHADOW);
     }
-    this._decor = this.overlays ? buildDecor(manifest, clip.header) : null;
+    this._decor = this.overlays ? buildDecor(manifest, clip.header, this._lighting) : null;
     if (this._decor) scene.add(this._decor.group);
     this._pose = { a: new THREE.Quaternion(), b: new THREE.Quaternion() };
     this._layout();
@@ -194,7 +174,12 @@ export class ClipPlayer {
       const [iw, ih] = insetSize(this._inset.inset, w);
       const d = this.manifest.decor;
       const scale = w / d.reference_width_px;
-      this._insetRect = { w: iw, h: ih, m: Math.round(d.inset_margin_px * scale), b: Math.max(1, Math.round(2 * scale)) };
+      this._insetRect = {
+        w: iw,
+        h: ih,
+        m: Math.round(d.inset_margin_px * scale),
+        b: Math.max(1, Math.round(2 * scale)),
+      };
       this._inset.camera.aspect = iw / ih;
       this._inset.camera.updateProjectionMatrix();
     }
@@ -249,7 +234,7 @@ export class ClipPlayer {
       }
     }
     this._time = t;
-    this.renderAt(t);
+    if (t !== this._drawn) this.renderAt(t);
   }
 
   pause() {
@@ -272,6 +257,17 @@ export class ClipPlayer {
       this._drawn = NaN;
       this.renderAt(this._time);
     }
+  }
+
+  /** World markers that move during the clip (`override_changes`): the latest change at
+   * or before frame i, placed only when it changes. */
+  _applyOverridesAt(i) {
+    const changes = this.clip.header.override_changes || [];
+    let at = -1;
+    for (let j = 0; j < changes.length && changes[j][0] <= i; j++) at = j;
+    if (at === this._overridesAt) return;
+    this._overridesAt = at;
+    applyOverrides(this._built.objects, at < 0 ? this.clip.header.overrides : changes[at][1]);
   }
 
   /** Set the streamed bodies to the state at time t (positions lerped, rotations slerped). */
@@ -314,16 +310,18 @@ export class ClipPlayer {
     return v.applyMatrix4(g.matrixWorld);
   }
 
+  /** Draw the state at time t now (always; the play loop skips unchanged times). */
   renderAt(t) {
     if (!this.clip) return;
-    if (t === this._drawn) return;
     this._drawn = t;
+    this.renderer.info.reset();
     const i = this._applyState(t);
+    this._applyOverridesAt(i);
     const c = this.clip;
     const force = c.force[i];
     const nominal = c.nominal[i];
     const f = this.manifest.decor.force;
-    if (this._toolMaterial) this._toolMaterial.color.copy(linearColor(forceRgba(force, f)));
+    if (this._toolMaterial) setColor(this._toolMaterial, forceRgba(force, f));
     this.scene.updateMatrixWorld(true);
     const anchorName = this._inset?.inset.anchor;
     const anchor = anchorName && anchorName !== "fixed" ? this._anchorWorld(anchorName) : null;
@@ -343,7 +341,10 @@ export class ClipPlayer {
       r.setScissorTest(true);
       const [br, bg, bb] = this.manifest.decor.inset_border_rgb;
       r.setScissor(m - b, h - m - ih - b, iw + 2 * b, ih + 2 * b);
-      r.setClearColor(new THREE.Color().setRGB(br / 255, bg / 255, bb / 255, THREE.LinearSRGBColorSpace), 1);
+      r.setClearColor(
+        new THREE.Color().setRGB(br / 255, bg / 255, bb / 255, THREE.LinearSRGBColorSpace),
+        1,
+      );
       r.clear();
       r.setScissor(m, h - m - ih, iw, ih);
       r.setViewport(m, h - m - ih, iw, ih);
@@ -361,14 +362,7 @@ export class ClipPlayer {
   }
 
   _aimHead(camera) {
-    if (!this._head) return;
-    // The headlight shines along the camera's view, from the camera (MuJoCo's headlight).
-    const fwd = new THREE.Vector3();
-    camera.getWorldDirection(fwd);
-    this._head.position.copy(camera.position);
-    this._head.target.position.copy(camera.position).add(fwd);
-    this._head.updateMatrixWorld();
-    this._head.target.updateMatrixWorld();
+    this._aim(camera); // MuJoCo's headlight shines along each camera's view
   }
 
   /** World points -> canvas pixels [x, y] (origin top-left) through the main camera. */

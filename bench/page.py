@@ -1,0 +1,227 @@
+"""Page benchmark: frames/s the browser's three.js player draws state clips at, 640x480.
+
+Starts a `coachlab serve` (a fresh data root, loopback), records a real push and a wipe
+preference clip as state clips (the expert, `StateRecorder`), opens the standalone viewer
+(web/viewer.html) in headless Chromium (Playwright; WebGL2 on SwiftShader when there is no
+GPU) with the manifest and clip served by intercepting same-origin fixture URLs, and
+measures the frames per second drawn while the clip plays (`coachlabViewer.fps`), a few
+samples per task. Writes `fps_p50` (median over every sample), per-task numbers, the
+Chromium version and its flags.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlsplit
+
+import httpx
+
+from core.types import Task
+
+CHROMIUM_FLAGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+    "--enable-webgl",
+    "--ignore-gpu-blocklist",
+]
+"""Headless Chromium with WebGL2 through ANGLE on SwiftShader (a CPU rasteriser)."""
+FIXTURES = "/api/v1/bench-fixtures"
+WIDTH, HEIGHT = 640, 480
+TOKEN = "bench-page-researcher-token-0123456789"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seconds", type=float, default=3.0, help="seconds per sample")
+    parser.add_argument("--samples", type=int, default=3, help="samples per task")
+    parser.add_argument(
+        "--chromium", default=None, help="Chromium executable (default: chromium on PATH)"
+    )
+    parser.add_argument(
+        "--mode", choices=("color", "id"), default="color", help="the player's drawing mode"
+    )
+
+
+def record_clip(task: Task) -> bytes:
+    """A preference clip of `task` as a state clip: the expert believing the true value."""
+    from core.clips.filming import PreferenceCamera
+    from core.clips.preference import run_preference_clip
+    from core.policy.controller import ExpertController
+    from core.render.state_clip import StateRecorder
+    from core.tasks import TASKS, make_env
+
+    env = make_env(task)
+    vals = TASKS[task].candidates().values
+    rec = StateRecorder(TASKS[task].camera)
+    with rec.writer() as w:
+        phi = float(vals[len(vals) // 2])
+        run_preference_clip(env, ExpertController(), phi, phi, 3, on_tick=PreferenceCamera(rec, w))
+        return w.finish().data
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@contextmanager
+def serve() -> Iterator[str]:
+    """A `coachlab serve` on a free loopback port with a throwaway data root; its URL."""
+    with tempfile.TemporaryDirectory(prefix="coachlab-bench-page-") as tmp:
+        root = Path(tmp)
+        (root / "data").mkdir()
+        port = _free_port()
+        env = {
+            **os.environ,
+            "COACHLAB_ENVIRONMENT": "test",
+            "COACHLAB_RESEARCHER_TOKEN": TOKEN,
+            "COACHLAB_DATA_DIR": str(root / "data"),
+            "COACHLAB_DATABASE_URL": f"sqlite:///{root / 'data' / 'coachlab.db'}",
+            "COACHLAB_MODELS_DIR": str(root / "models"),
+            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+        }
+        argv = [sys.executable, "-m", "coachlab.cli", "serve", "--host", "127.0.0.1"]
+        argv += ["--port", str(port), "--no-pretrain"]
+        log_path = root / "serve.log"
+        with log_path.open("wb") as log:
+            proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
+        url = f"http://127.0.0.1:{port}"
+        try:
+            deadline = time.monotonic() + 90
+            while True:
+                if proc.poll() is not None:
+                    raise RuntimeError(f"coachlab serve exited:\n{log_path.read_text()}")
+                try:
+                    if httpx.get(f"{url}/api/v1/health", timeout=1.0).status_code == 200:
+                        break
+                except httpx.HTTPError:
+                    pass
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"coachlab serve did not start:\n{log_path.read_text()}")
+                time.sleep(0.2)
+            yield url
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def chromium_executable(given: str | None) -> str:
+    path = given or shutil.which("chromium") or shutil.which("chromium-browser")
+    if not path:
+        raise SystemExit("no Chromium found: install it or pass --chromium")
+    return path
+
+
+def route_fixtures(page: Any, bodies: dict[str, tuple[bytes, str]]) -> None:
+    """Answer the fixture URLs with the bytes Python made (matched on the path alone)."""
+
+    def handle(route: Any) -> None:
+        hit = bodies.get(urlsplit(route.request.url).path)
+        if hit is None:
+            route.fulfill(status=404, body="no such fixture")
+        else:
+            route.fulfill(status=200, body=hit[0], content_type=hit[1])
+
+    page.route(lambda url: urlsplit(url).path.startswith(FIXTURES + "/"), handle)
+
+
+def _record_error(errors: list[str], exc: Any) -> None:
+    errors.append(str(exc))
+
+
+def viewer_url(base: str, task: str, mode: str) -> str:
+    return (
+        f"{base}/static/viewer.html?manifest={FIXTURES}/manifest-{task}.json"
+        f"&clip={FIXTURES}/clip-{task}.bin&mode={mode}&width={WIDTH}&height={HEIGHT}"
+    )
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    from playwright.sync_api import sync_playwright
+
+    from core.render.manifest import task_manifest
+
+    if args.samples < 1 or args.seconds <= 0:
+        raise SystemExit("--samples must be >= 1 and --seconds > 0")
+    tasks: tuple[Task, ...] = ("push", "wipe")
+    bodies: dict[str, tuple[bytes, str]] = {}
+    for task in tasks:
+        bodies[f"{FIXTURES}/manifest-{task}.json"] = (task_manifest(task)[1], "application/json")
+        bodies[f"{FIXTURES}/clip-{task}.bin"] = (record_clip(task), "application/octet-stream")
+    per_task: dict[str, Any] = {}
+    samples: list[float] = []
+    chromium = chromium_executable(args.chromium)
+    with serve() as base, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS)
+        try:
+            version = browser.version
+            for task in tasks:
+                ctx = browser.new_context(
+                    viewport={"width": WIDTH + 40, "height": HEIGHT + 40}, device_scale_factor=1
+                )
+                page = ctx.new_page()
+                errors: list[str] = []
+                page.on("pageerror", functools.partial(_record_error, errors))
+                route_fixtures(page, bodies)
+                page.goto(viewer_url(base, task, args.mode))
+                page.wait_for_function("() => window.coachlabViewer", timeout=30_000)
+                page.evaluate("() => window.coachlabViewer.ready")
+                renderer = page.evaluate(
+                    """() => { const gl = window.coachlabViewer.player.renderer.getContext();
+                    const d = gl.getExtension('WEBGL_debug_renderer_info');
+                    return d ? gl.getParameter(d.UNMASKED_RENDERER_WEBGL) : ''; }"""
+                )
+                page.evaluate("() => window.coachlabViewer.fps(0.5)")  # warm-up
+                got = [
+                    float(page.evaluate("(s) => window.coachlabViewer.fps(s)", args.seconds))
+                    for _ in range(args.samples)
+                ]
+                info = page.evaluate("() => window.coachlabViewer.player.renderer.info.render")
+                per_task[task] = {
+                    "fps_p50": statistics.median(got),
+                    "samples": got,
+                    "frames": page.evaluate("() => window.coachlabViewer.player.frames"),
+                    "draw_calls_per_frame": info.get("calls"),
+                    "triangles_per_frame": info.get("triangles"),
+                    "webgl_renderer": renderer,
+                    "errors": errors,
+                }
+                samples.extend(got)
+                ctx.close()
+        finally:
+            browser.close()
+    return {
+        "fps_p50": statistics.median(samples),
+        "tasks": per_task,
+        "width": WIDTH,
+        "height": HEIGHT,
+        "mode": args.mode,
+        "seconds_per_sample": args.seconds,
+        "chromium_version": version,
+        "chromium_flags": CHROMIUM_FLAGS,
+        "cpu_count": os.cpu_count(),
+    }
