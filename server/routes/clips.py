@@ -3,19 +3,23 @@ the page draws, and their MP4s made on demand), all cached as immutable."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 from fastapi import APIRouter, HTTPException, Request, status
 from fastapi.responses import FileResponse, Response
+from sqlalchemy.orm import Session
 
-from server.deps import ParticipantDep, ResearcherDep, SessionDep, SettingsDep
-from server.models import Clip, StudySession
+from server.deps import ParticipantDep, ResearcherDep, SessionDep, SettingsDep, run_unit
+from server.models import StudySession
 from server.routes.params import PathText, shown
 from server.schemas import ErrorPublic
 from server.security import clip_path
 from server.services import clip_access
 from server.services.clip_access import ClipNotFound, OnDemandVideos
+from server.settings import Settings
+from server.statuses import ClipFormat
 
 router = APIRouter(tags=["clips"])
 IMMUTABLE = "public, max-age=31536000, immutable"
@@ -93,36 +97,64 @@ def _videos(request: Request) -> OnDemandVideos:
     return videos
 
 
-async def _serve(request: Request, db: SessionDep, session: StudySession, name: str) -> Response:
-    clip_id, ext = _split(name)
+@dataclass(frozen=True)
+class _Found:
+    """What a clip request needs from the store, read in one short unit of work."""
+
+    etag: str
+    data: bytes | None = None
+    """A state clip's bytes (<id>.state)."""
+    path: Path | None = None
+    """An MP4 clip's file."""
+    state_video: tuple[str, bytes, str] | None = None
+    """A state clip whose MP4 is asked for: (sha256, bytes, task) to make it from."""
+
+
+def _find(db: Session, session_id: str, clip_id: str, ext: str, videos: OnDemandVideos) -> _Found:
     try:
-        clip = clip_access.session_clip(db, session, clip_id)
-        etag = f'"{clip.sha256}-{ext}"'
-        headers = {"ETag": etag, "Cache-Control": PRIVATE_IMMUTABLE}
-        if (hit := _not_modified(request, etag, headers)) is not None:
-            return hit
-        if ext == "state":
-            data = clip_access.state_bytes(db, clip)
-            return Response(data, media_type=STATE_MEDIA, headers=headers)
-        path = await _video(request, db, clip)
+        return _look_up(db, session_id, clip_id, ext, videos)
+    finally:
+        db.commit()  # a read: end the transaction (on SQLite, the writer lock) at once
+
+
+def _look_up(
+    db: Session, session_id: str, clip_id: str, ext: str, videos: OnDemandVideos
+) -> _Found:
+    session = db.get(StudySession, session_id)
+    assert session is not None
+    clip = clip_access.session_clip(db, session, clip_id)
+    etag = f'"{clip.sha256}-{ext}"'
+    if ext == "state":
+        return _Found(etag, data=clip_access.state_bytes(db, clip))
+    if clip.format != ClipFormat.STATE:
+        return _Found(etag, path=clip_access.video_path(db, clip, videos))
+    task = clip_access.task_of(db, clip)
+    return _Found(etag, state_video=(clip.sha256, clip_access.state_bytes(db, clip), task))
+
+
+async def _serve(
+    request: Request, db: SessionDep, settings: Settings, session_id: str, name: str
+) -> Response:
+    clip_id, ext = _split(name)
+    videos = _videos(request)
+    try:
+        # Units of DB work as the other async routes run them (`run_unit`: inline on
+        # SQLite unless the writer lock is held); the MP4 is made outside any of them.
+        found = await run_unit(settings, db, _find, session_id, clip_id, ext, videos)
     except ClipNotFound:
         raise HTTPException(
             status.HTTP_404_NOT_FOUND, f"no clip {shown(name)} in this session"
         ) from None
+    headers = {"ETag": found.etag, "Cache-Control": PRIVATE_IMMUTABLE}
+    if (hit := _not_modified(request, found.etag, headers)) is not None:
+        return hit
+    if found.data is not None:
+        return Response(found.data, media_type=STATE_MEDIA, headers=headers)
+    path = found.path
+    if found.state_video is not None:
+        path = await videos.mp4(*found.state_video)
+    assert path is not None
     return FileResponse(path, media_type="video/mp4", headers=headers)
-
-
-async def _video(request: Request, db: SessionDep, clip: Clip) -> Path:
-    """The clip's MP4; a state clip's is made from its poses on first use, in a thread,
-    with no transaction held meanwhile."""
-    videos = _videos(request)
-    if clip.format != "state":
-        return clip_access.video_path(db, clip, videos)
-    data = clip_access.state_bytes(db, clip)
-    task = clip_access.task_of(db, clip)
-    sha = clip.sha256
-    db.commit()
-    return await videos.mp4(sha, data, task)
 
 
 @router.get(
@@ -138,10 +170,14 @@ async def _video(request: Request, db: SessionDep, clip: Clip) -> Path:
     },
 )
 async def get_session_clip(
-    name: PathText, request: Request, db: SessionDep, session: ParticipantDep
+    name: PathText,
+    request: Request,
+    db: SessionDep,
+    settings: SettingsDep,
+    session: ParticipantDep,
 ) -> Response:
     """A clip of a query this participant was shown (and no other session's)."""
-    return await _serve(request, db, session, name)
+    return await _serve(request, db, settings, session.id, name)
 
 
 @router.get(
@@ -154,12 +190,24 @@ async def get_session_clip(
     },
 )
 async def get_replay_clip(
-    session_id: PathText, name: PathText, request: Request, db: SessionDep, r: ResearcherDep
+    session_id: PathText,
+    name: PathText,
+    request: Request,
+    db: SessionDep,
+    settings: SettingsDep,
+    r: ResearcherDep,
 ) -> Response:
     """A clip of a session of the researcher's own study (the session replay)."""
-    s = db.get(StudySession, session_id)
-    if s is None or s.study.owner_id != r.id:
+    owned = await run_unit(settings, db, _owned, session_id, r.id)
+    if not owned:
         raise HTTPException(
             status.HTTP_404_NOT_FOUND, f"session {shown(session_id)} does not exist"
         )
-    return await _serve(request, db, s, name)
+    return await _serve(request, db, settings, session_id, name)
+
+
+def _owned(db: Session, session_id: str, researcher_id: str) -> bool:
+    s = db.get(StudySession, session_id)
+    owned = s is not None and s.study.owner_id == researcher_id
+    db.commit()
+    return owned
