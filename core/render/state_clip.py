@@ -98,9 +98,28 @@ def _reference_positions(task: str) -> tuple[NDArray[np.float64], NDArray[np.flo
     return m.geom_pos.copy(), m.site_pos.copy()
 
 
-def world_overrides(scene: Scene) -> dict[str, dict[str, list[float]]]:
+Overrides = dict[str, dict[str, list[float]]]
+_last_overrides: dict[tuple[int, str], tuple[bytes, Overrides]] = {}
+"""Per model (by id): its positions' bytes and their overrides, so a frame whose world
+did not change (most of them) costs one comparison, not a diff of every geom."""
+
+
+def world_overrides(scene: Scene) -> Overrides:
     """Positions of world-body geoms and sites that differ from the manifest's: the
     parameters and markers a world sets on its model (desk height, goal, target)."""
+    m = scene.model
+    now = m.geom_pos.tobytes() + m.site_pos.tobytes()
+    hit = _last_overrides.get((id(m), scene.task))
+    if hit is not None and hit[0] == now:
+        return hit[1]
+    out = _diff_overrides(scene)
+    if len(_last_overrides) > 64:
+        _last_overrides.clear()
+    _last_overrides[(id(m), scene.task)] = (now, out)
+    return out
+
+
+def _diff_overrides(scene: Scene) -> Overrides:
     m = scene.model
     ref_geom, ref_site = _reference_positions(scene.task)
     out: dict[str, dict[str, list[float]]] = {"geom": {}, "site": {}}
