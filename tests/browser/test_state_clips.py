@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from tests.browser.conftest import ServerProcess
+from tests.browser.conftest import TOKEN, ServerProcess
 from tests.browser.helpers import (
     QUERY_TIMEOUT_MS,
     assert_clip_draws,
@@ -137,4 +137,59 @@ def test_without_webgl2_the_page_plays_the_mp4_of_the_same_clip(
     assert not any(w in text for w in ("error", "webgl", "unsupported", "failed")), text
     page.keyboard.press("ArrowRight")
     page.wait_for_selector("#done:not([hidden])", timeout=QUERY_TIMEOUT_MS)
+    assert page.js_errors == []
+
+
+def _drawn(page: Any, server: ServerProcess, clip: dict[str, Any], token: str) -> list[str]:
+    """sha256 of what the viewer draws for frames 0, the middle and the last of `clip`,
+    read with `token` (the page sends it as the participant page does)."""
+    import hashlib
+    from urllib.parse import quote
+
+    def with_token(route: Any) -> None:
+        route.continue_(headers={**route.request.headers, "authorization": f"Bearer {token}"})
+
+    page.route("**/clips/*.state", with_token)
+    url = (
+        f"{server.url}/static/viewer.html?manifest={quote(clip['manifest_url'])}"
+        f"&clip={quote(clip['state_url'])}&width=320&height=240"
+    )
+    page.goto(url)
+    page.wait_for_function("() => window.coachlabViewer && window.coachlabViewer.player")
+    page.evaluate("() => window.coachlabViewer.ready")
+    out = []
+    for k in (0, clip["frames"] // 2, clip["frames"] - 1):
+        page.evaluate("(k) => window.coachlabViewer.renderFrame(k)", k)
+        out.append(hashlib.sha256(page.locator("#clip").screenshot()).hexdigest())
+    page.unroute("**/clips/*.state")
+    return out
+
+
+def test_clips_and_the_replay_draw_the_same_frames_after_a_restart(
+    server: ServerProcess, page: Any
+) -> None:
+    import httpx
+
+    study = server.create_study(
+        name="restart", task="push", mode="preference", budget=1, clip_ticks=30
+    )
+    with httpx.Client(base_url=f"{server.url}/api/v1", timeout=30.0) as c:
+        joined = c.post(f"/studies/{study}/join", json={}).json()
+        me = joined["token"]
+        q = c.get("/session/next?wait_s=10", headers={"Authorization": f"Bearer {me}"}).json()
+        for _ in range(20):
+            if q["status"] == "ready":
+                break
+            q = c.get("/session/next?wait_s=10", headers={"Authorization": f"Bearer {me}"}).json()
+    clip = q["query"]["clips"][0]
+    with server.api() as c:
+        timeline = c.get(f"/sessions/{joined['session_id']}/timeline").json()
+    replay = timeline["entries"][0]["clips"][0]
+    before = _drawn(page, server, clip, me)
+    assert len(set(before)) == 3  # three different frames, none blank
+    assert _drawn(page, server, replay, TOKEN) == before  # the replay: the same
+    server.stop()
+    server.start()
+    assert _drawn(page, server, clip, me) == before
+    assert _drawn(page, server, replay, TOKEN) == before
     assert page.js_errors == []
