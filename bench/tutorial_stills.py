@@ -19,6 +19,7 @@ from PIL import Image
 
 from core.clips.simulators import PreferenceSimulator, worker_renderer
 from core.policy.learned import load_controller
+from core.render.filmer import as_mp4
 from core.types import Task
 
 OUT = Path(__file__).resolve().parents[1] / "web" / "img" / "tutorial"
@@ -67,7 +68,9 @@ def render(out: Path = OUT) -> dict[str, int]:
         for ex in EXAMPLES:
             filmed = sim.film(ex.task, ex.true_phi, ex.believed, SEED)
             buf = io.BytesIO()
-            _frame(filmed.clip.path, ex.at).save(buf, "JPEG", quality=QUALITY, optimize=True)
+            _frame(as_mp4(filmed.clip).path, ex.at).save(
+                buf, "JPEG", quality=QUALITY, optimize=True
+            )
             name = f"{ex.task}-{ex.which}.jpg"
             (out / name).write_bytes(buf.getvalue())
             sizes[name] = len(buf.getvalue())

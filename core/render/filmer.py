@@ -54,8 +54,14 @@ class Filmer(Protocol):
     def writer(self, spec_key: Any = None, poster_index: int = 0) -> ClipSink: ...
 
 
-def mp4_bytes(clip: FinishedClip) -> bytes:
-    """The MP4 of a clip filmed by a `ClipRenderer`; TypeError for a state clip."""
+def as_mp4(clip: FinishedClip) -> Clip:
+    """A clip filmed by a `ClipRenderer`; TypeError for a state clip (draw it with
+    `core.render.state_video` for its pixels)."""
     if isinstance(clip, StateClip):
         raise TypeError("a state clip has no MP4: film it with a ClipRenderer")
-    return clip.path.read_bytes()
+    return clip
+
+
+def mp4_bytes(clip: FinishedClip) -> bytes:
+    """The MP4 of a clip filmed by a `ClipRenderer`; TypeError for a state clip."""
+    return as_mp4(clip).path.read_bytes()

@@ -19,6 +19,7 @@ from core.planner.abstract_env import AbstractEnv, AbstractEnvConfig
 from core.planner.grid import GridSpec, Move
 from core.policy.controller import ExpertController
 from core.render.decor import GridDecor
+from core.render.filmer import as_mp4
 from core.render.renderer import ClipRenderer
 from tests.clips.video import changed_fraction, decoded_frames
 
@@ -56,7 +57,7 @@ def test_a_step_moves_the_arm_to_the_planned_cell(
     assert filmed.clip.n_frames == 1 + step.ticks + hold
     # The controller was handed the target cell's centre as its goal g.
     np.testing.assert_allclose(aenv.obs[WipeEnv.OBS["goal"]], aenv.spec.cell_center(2, 1))
-    frames = decoded_frames(filmed.clip.path)
+    frames = decoded_frames(as_mp4(filmed.clip).path)
     assert len(frames) == filmed.clip.n_frames
     # The arm moves: the last frame differs from the first well beyond codec noise ...
     assert changed_fraction(frames[-1], frames[0]) > 0.005
@@ -85,7 +86,7 @@ def test_a_wall_bump_is_half_a_second_of_a_still_arm(
     step = filmed.step
     assert step.transition.wall_bump and step.ticks == 0 and aenv.tool_xy == before
     assert filmed.clip.n_frames == frames and filmed.clip.duration_s == WALL_BUMP_S
-    decoded = decoded_frames(filmed.clip.path)
+    decoded = decoded_frames(as_mp4(filmed.clip).path)
     # x264 refines a still picture over its frames; the force bar's labels have the
     # sharpest edges, ~0.1 % of the pixels. A moving arm changes several times that.
     assert all(changed_fraction(f, decoded[0]) < 0.002 for f in decoded)
@@ -132,5 +133,5 @@ def test_refilming_a_restored_step_repeats_it(worker: ClipRenderer, aenv: Abstra
     assert (a.before_cell, a.before_wiped) == (b.before_cell, b.before_wiped)
     # The same frames: the same poster and, from the worker's single-threaded encoder
     # (multi-threaded x264 need not give the same bytes twice), the same content name.
-    assert a.clip.poster_png == b.clip.poster_png
+    assert as_mp4(a.clip).poster_png == as_mp4(b.clip).poster_png
     assert a.clip.n_frames == b.clip.n_frames and a.clip.key == b.clip.key

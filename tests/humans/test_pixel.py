@@ -23,6 +23,7 @@ from core.humans.pixel import (
 )
 from core.humans.preference import BPrefTeacher, ScriptedPreferenceTeacher
 from core.policy.controller import ExpertController
+from core.render.filmer import mp4_bytes
 from core.tasks.wipe import WIPE_NOMINAL_FORCE
 from core.types import Task
 
@@ -37,12 +38,12 @@ def films(tmp_path_factory: pytest.TempPathFactory) -> Iterator[PreferenceSimula
 
 
 def mp4(films: PreferenceSimulator, task: Task, truth: float, candidate: float) -> bytes:
-    return films.film(task, truth, candidate, SEED).clip.path.read_bytes()
+    return mp4_bytes(films.film(task, truth, candidate, SEED).clip)
 
 
 def test_wipe_reads_the_force_bar_like_the_hidden_outcome(films: PreferenceSimulator) -> None:
     run = films.film("wipe", 0.80, 0.79, SEED)
-    frames = decode_frames(run.clip.path.read_bytes())
+    frames = decode_frames(mp4_bytes(run.clip))
     bar = find_force_bar(frames)
     assert bar.aim == pytest.approx(WIPE_NOMINAL_FORCE, abs=0.5)  # read off the aim mark
     seen = read_wipe(frames)
@@ -70,9 +71,7 @@ def test_wipe_prefers_the_candidate_closest_to_the_truth(films: PreferenceSimula
 def test_push_reads_where_the_cube_stops(films: PreferenceSimulator) -> None:
     short = films.film("push", 0.6, 0.2, SEED)  # believes it light: stops short
     right = films.film("push", 0.6, 0.6, SEED)
-    seen_short, seen_right = (
-        read_push(decode_frames(f.clip.path.read_bytes())) for f in (short, right)
-    )
+    seen_short, seen_right = (read_push(decode_frames(mp4_bytes(f.clip))) for f in (short, right))
     for seen, f in ((seen_short, short), (seen_right, right)):
         assert seen.final_distance == pytest.approx(f.run.outcome.final_distance, abs=0.006)
     assert seen_short.final_overshoot is not None and seen_short.final_overshoot < -0.005
@@ -94,7 +93,7 @@ def test_feedback_steps_from_the_clip_and_the_grid_view(tmp_path: Path) -> None:
                 "step_index": 0,
                 "before": branch.row["before"],
             }
-            step = read_step(decode_frames(branch.clip.path.read_bytes()), view)
+            step = read_step(decode_frames(mp4_bytes(branch.clip)), view)
             hidden = StepOutcome(
                 bool(branch.row["entered_unwiped"]),
                 bool(branch.row["revisit"]),

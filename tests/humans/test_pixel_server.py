@@ -71,10 +71,13 @@ def test_pixel_answers_use_clip_urls_only_and_match_the_truth(srv: Served) -> No
                 q = next_query(browser, me)
                 asked.clear()
                 body: dict[str, Any] = {"answer_id": f"pixel-{q['id']}", "query_id": q["id"]}
-                step = pixel_answer(browser, q, judge, rng, body)
-                # What it fetched: the clips, by the URLs the query named, and nothing else.
+                step = pixel_answer(browser, q, judge, rng, body, me)
+                # What it fetched: the clips' videos, by the URLs the query named, and
+                # nothing else (state clips: their MP4s, made by the server from the
+                # poses the page would have drawn).
                 assert asked == [c["url"] for c in q["clips"]]
-                assert all(p.startswith("/api/v1/clips/") for p in asked)
+                assert all(p.startswith("/api/v1/session/clips/") for p in asked)
+                assert all(p.endswith(".mp4") for p in asked)
                 truth = research.get(
                     f"/api/v1/sessions/{joined['session_id']}/queries/{q['id']}/truth"
                 ).json()
