@@ -41,14 +41,31 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "the clips, mistake rate w) or 'pixel' (judges the filmed clips' MP4 bytes alone, "
         "mistake rate w)",
     )
+    parser.add_argument(
+        "--frames",
+        choices=("egl", "browser"),
+        default=None,
+        help="legibility: whose pixels the pixel teacher reads, 'egl' (the server's EGL "
+        "clips, the default) or 'browser' (the clips as the page's three.js renderer draws "
+        "them, in headless Chromium; needs Playwright and Chromium)",
+    )
     parser.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
+    extra: dict[str, Any] = {} if args.teacher is None else {"teacher": args.teacher}
+    if args.frames is not None:
+        if args.figure != "legibility":
+            raise SystemExit("--frames: only the legibility experiment reads frames")
+        extra["frames"] = args.frames
     module = importlib.import_module(FIGURES[args.figure])
     args.out.mkdir(parents=True, exist_ok=True)
-    extra = {} if args.teacher is None else {"teacher": args.teacher}
-    summary: dict[str, Any] = module.run(args.out, quick=args.quick, seed=args.seed, **extra)
+    from core.experiments.browser_films import BrowserUnavailable
+
+    try:
+        summary: dict[str, Any] = module.run(args.out, quick=args.quick, seed=args.seed, **extra)
+    except BrowserUnavailable as err:  # no Playwright, Chromium or three.js: say which
+        raise SystemExit(f"coachlab: error: {err}") from None
     print(json.dumps(summary, indent=2))
     print(f"wrote {args.out}/summary.json and figures")
     return 0

@@ -17,20 +17,31 @@ The pixel teacher's colour thresholds and hover scale were set on clips of clip 
 (truths 0.77 and 0.805 m, 0.45 kg); this measurement draws its truths and clip seeds
 from `seed` (other seeds, recorded in the summary).
 
+`frames` says whose pixels the teacher reads, in both halves: "egl" (the default) the
+server's EGL clips above; "browser" what participants now see, each clip filmed as a
+state clip and drawn by the page's three.js renderer in headless Chromium at the same
+size and frame rate, then encoded as the render workers encode
+(`core.experiments.browser_films`; needs Playwright and Chromium). EGL stays the
+default: it needs neither, and it is what the teacher's thresholds were set on.
+
 Outputs: legibility.csv (agreement per pair), legibility_sysid.csv, legibility_agreement.png,
-legibility_sysid.png and summary.json with `agreement.{task}.{gap}` and
-`sysid.{task}.{teacher}.mean_error`.
+legibility_sysid.png and summary.json with `agreement.{task}.{gap}`,
+`sysid.{task}.{teacher}.mean_error` and `frames`.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, ExitStack
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from core.clips import PreferenceSimulator
+from core.experiments.browser_films import BrowserPage, browser_films
 from core.experiments.fig5 import prepare_worlds, run_sessions
 from core.experiments.pixel_films import FilmingPixelTeacher, server_films
 from core.experiments.sysid_common import draw_truths, pyplot, write_csv, write_summary
@@ -45,6 +56,15 @@ from core.types import Task
 
 TASKS: tuple[Task, ...] = ("wipe", "push")
 GAPS = ("1", "2", "3+")
+FRAMES = ("egl", "browser")
+"""Whose pixels the pixel teacher reads: the server's EGL renderer or the page's."""
+Films = Callable[[LowLevelController], AbstractContextManager[PreferenceSimulator]]
+"""A controller -> a filming `PreferenceSimulator` whose clips are MP4s."""
+CLIPS = {
+    "egl": "PreferenceSimulator.film on worker_renderer 320x240, 10 fps",
+    "browser": "state clips drawn by the viewer page (three.js, headless Chromium) "
+    "at 320x240, frames at 10 fps, encoded with worker_renderer's settings",
+}
 
 
 def gap_key(gap: int) -> str:
@@ -52,13 +72,17 @@ def gap_key(gap: int) -> str:
 
 
 def agreement_rows(
-    task: Task, controller: LowLevelController, truths: Sequence[float], seeds: Sequence[int]
+    task: Task,
+    controller: LowLevelController,
+    truths: Sequence[float],
+    seeds: Sequence[int],
+    films_with: Films = server_films,
 ) -> list[dict[str, Any]]:
     """One row per (truth, candidate pair): the perfect and the pixel teacher's choice."""
     values = candidates_for(task).values
     judge = PixelTeacher(task)
     rows: list[dict[str, Any]] = []
-    with server_films(controller) as films:
+    with films_with(controller) as films:
         for phi, seed in zip(truths, seeds, strict=True):
             clips = [mp4_bytes(films.film(task, phi, float(v), seed).clip) for v in values]
             scores = [o.score for o in judge.outcomes(clips)]
@@ -97,21 +121,37 @@ def agreement(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
 
 
 def sysid_curves(
-    task: Task, quick: bool, seed: int, steps: int, sessions: int
+    task: Task,
+    quick: bool,
+    seed: int,
+    steps: int,
+    sessions: int,
+    films_with: Films = server_films,
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """{"perfect"|"pixel": (sessions, steps + 1) held-out errors} on the same worlds."""
     w = prepare_worlds(task, quick, seed, sessions)
     cfg = FinetuneConfig(sampling="belief")
     out = {"perfect": run_sessions(w, ClosestCandidateTeacher(), steps, cfg)["heldout"]}
-    with server_films(w.models.controller) as films:
+    with films_with(w.models.controller) as films:
         pixel = FilmingPixelTeacher(films, PixelTeacher(task))
         out["pixel"] = run_sessions(w, pixel, steps, cfg)["heldout"]
     w.env.close()
     return out, w.setup
 
 
-def run(out: Path, quick: bool, seed: int) -> dict[str, Any]:
+def run(out: Path, quick: bool, seed: int, frames: str = "egl") -> dict[str, Any]:
+    if frames not in FRAMES:
+        raise ValueError(f"frames={frames!r} must be one of {FRAMES}")
     out.mkdir(parents=True, exist_ok=True)
+    with ExitStack() as stack:
+        films_with: Films = server_films
+        if frames == "browser":  # one Chromium and one page for the whole run
+            page = stack.enter_context(BrowserPage())
+            films_with = functools.partial(browser_films, page=page)
+        return _measure(out, quick, seed, frames, films_with)
+
+
+def _measure(out: Path, quick: bool, seed: int, frames: str, films_with: Films) -> dict[str, Any]:
     n_truths, steps, sessions = (1, 3, 1) if quick else (16, 20, 8)
     rng = np.random.default_rng(seed + 21)
     rows: list[dict[str, Any]] = []
@@ -121,12 +161,12 @@ def run(out: Path, quick: bool, seed: int) -> dict[str, Any]:
         clip_seeds = [int(s) for s in rng.integers(2**31 - 1, size=n_truths)]
         # As fig5's models: the expert in quick runs, π_actual's checkpoint in full ones.
         controller = ExpertController() if quick else load_controller(task)
-        rows += agreement_rows(task, controller, truths[task], clip_seeds)
-    summary: dict[str, Any] = {"agreement": agreement(rows), "sysid": {}}
+        rows += agreement_rows(task, controller, truths[task], clip_seeds, films_with)
+    summary: dict[str, Any] = {"agreement": agreement(rows), "sysid": {}, "frames": frames}
     curve_rows: list[list[Any]] = []
     setups = {}
     for task in TASKS:
-        curves, setups[task] = sysid_curves(task, quick, seed, steps, sessions)
+        curves, setups[task] = sysid_curves(task, quick, seed, steps, sessions, films_with)
         summary["sysid"][task] = {
             name: {
                 "mean_error": e.mean(axis=0).round(6).tolist(),
@@ -153,7 +193,7 @@ def run(out: Path, quick: bool, seed: int) -> dict[str, Any]:
         "truth_seed": seed + 21,
         "agreement_truths": {t: [round(v, 6) for v in truths[t]] for t in TASKS},
         "tuned_on": "clip seed 3, truths 0.77 and 0.805 m (wipe), 0.45 kg (push)",
-        "clips": "PreferenceSimulator.film on worker_renderer 320x240, 10 fps",
+        "clips": CLIPS[frames],
         "sysid_steps": steps,
         "sysid_sessions": sessions,
         "sampling": "belief",

@@ -144,6 +144,7 @@ export class ClipPlayer {
     applyOverrides(built.objects, clip.header.overrides);
     this._built = built;
     this._overridesAt = -1;
+    this._overrides = clip.header.overrides;
     scene.add(built.world);
     this._roots = manifest.bodies.map((b) => built.roots.get(b.id));
     for (const g of this._roots) scene.add(g);
@@ -267,7 +268,8 @@ export class ClipPlayer {
     for (let j = 0; j < changes.length && changes[j][0] <= i; j++) at = j;
     if (at === this._overridesAt) return;
     this._overridesAt = at;
-    applyOverrides(this._built.objects, at < 0 ? this.clip.header.overrides : changes[at][1]);
+    this._overrides = at < 0 ? this.clip.header.overrides : changes[at][1];
+    applyOverrides(this._built.objects, this._overrides);
   }
 
   /** Set the streamed bodies to the state at time t (positions lerped, rotations slerped). */
@@ -302,8 +304,13 @@ export class ClipPlayer {
   _anchorWorld(name) {
     const an = this.manifest.anchors?.[name];
     if (!an) return null;
+    if (an.root === 0) {
+      // A world point (the push target): where this clip's world puts its site, as
+      // MuJoCo's inset follows `site_xpos`, not where the manifest's model has it.
+      const moved = an.site === undefined ? null : this._overrides?.site?.[String(an.site)];
+      return new THREE.Vector3().fromArray(moved || an.pos);
+    }
     const v = new THREE.Vector3().fromArray(an.pos);
-    if (an.root === 0) return v;
     const k = this.manifest.bodies.findIndex((b) => b.id === an.root);
     const g = this._roots[k];
     g.updateMatrixWorld(true);
