@@ -5,9 +5,9 @@ from __future__ import annotations
 from fastapi import APIRouter, Request, status
 from fastapi.responses import JSONResponse
 
-from server.db import write_probe
 from server.deps import SettingsDep
 from server.schemas import ErrorPublic, HealthPublic
+from server.services.health import store_refusal
 
 router = APIRouter(tags=["meta"])
 
@@ -25,8 +25,10 @@ router = APIRouter(tags=["meta"])
 )
 def health(request: Request, settings: SettingsDep) -> HealthPublic | JSONResponse:
     """A cheap write probe (one row set to itself, rolled back): a server whose database
-    cannot take an answer is not healthy, even though it can still read."""
-    refused = write_probe(request.app.state.session_factory)
+    cannot take an answer is not healthy, even though it can still read. A refusal drops
+    the pooled connections and probes again on a fresh one (`server.services.health`),
+    so storage that came back reads healthy, and answers go through, without a restart."""
+    refused = store_refusal(request.app.state.session_factory)
     if refused is not None:
         return JSONResponse(
             {"detail": f"the store refused a write ({refused}); answers would fail"},

@@ -15,12 +15,11 @@ from server.routes.params import PathText, shown
 from server.schemas import (
     ErrorPublic,
     QueryTruthPublic,
-    SessionPublic,
-    SessionsPublic,
     SessionTimelinePublic,
 )
 from server.services import plots, replay, research, studies
 from server.services.exports import csv_text, jsonl, parquet
+from server.services.research import SessionRowPublic, SessionRowsPublic
 
 router = APIRouter(tags=["research"])
 ERRORS: dict[int | str, dict[str, object]] = {
@@ -38,18 +37,22 @@ def _owned_session(db: SessionDep, researcher: ResearcherDep, session_id: str) -
     return s
 
 
-@router.get("/studies/{study_id}/sessions", response_model=SessionsPublic, responses=ERRORS)
-def list_sessions(study_id: PathText, db: SessionDep, researcher: ResearcherDep) -> SessionsPublic:
+@router.get("/studies/{study_id}/sessions", response_model=SessionRowsPublic, responses=ERRORS)
+def list_sessions(
+    study_id: PathText, db: SessionDep, researcher: ResearcherDep
+) -> SessionRowsPublic:
     study = studies.get_owned(db, researcher, study_id)
     if study is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"study {shown(study_id)} does not exist")
     rows = research.sessions_of(db, study)
-    return SessionsPublic(data=rows, count=len(rows))
+    return SessionRowsPublic(data=rows, count=len(rows))
 
 
-@router.get("/sessions/{session_id}", response_model=SessionPublic, responses=ERRORS)
-def get_session(session_id: PathText, db: SessionDep, researcher: ResearcherDep) -> SessionPublic:
-    return research.session_public(_owned_session(db, researcher, session_id))
+@router.get("/sessions/{session_id}", response_model=SessionRowPublic, responses=ERRORS)
+def get_session(
+    session_id: PathText, db: SessionDep, researcher: ResearcherDep
+) -> SessionRowPublic:
+    return research.session_row(_owned_session(db, researcher, session_id))
 
 
 @router.get(

@@ -27,6 +27,7 @@ from sqlalchemy.orm import Session
 
 from server.db import sqlite_path
 from server.models import Job, Query, StudySession, utcnow
+from server.services.health import ReadConnection, storage_down
 from server.services.job_keys import JobKey, KeyKind
 from server.statuses import SHOWN, JobKind, JobStatus
 
@@ -431,20 +432,21 @@ class QueuePeek:
 
     def __init__(self, database_url: str, kind: str) -> None:
         self.kind = kind
-        self._conn: sqlite3.Connection | None = None
         path = sqlite_path(database_url)
         self._path = str(path) if path is not None else ""
+        self._reader = ReadConnection(self._path, timeout=1.0)
 
     @property
     def usable(self) -> bool:
         return bool(self._path)
 
     def _connection(self) -> sqlite3.Connection:
-        if self._conn is None:
-            self._conn = sqlite3.connect(
-                self._path, timeout=1.0, isolation_level=None, check_same_thread=False
-            )
-        return self._conn
+        # None while the storage refuses writes (server.services.health): closed, so a
+        # read-only connection cannot outlive the outage.
+        conn = self._reader.get()
+        if conn is None:
+            raise sqlite3.OperationalError("the database storage refused a write")
+        return conn
 
     def next_init(self) -> tuple[float | None, int, str] | None:
         """(true φ, seed, study config JSON) of the session whose first-version job a
@@ -484,7 +486,9 @@ class QueuePeek:
                 .fetchone()
             )
         except sqlite3.Error:
-            return True  # let the real claim find out
+            # Let the real claim find out, except while the storage refuses writes: then
+            # the worker's claim every FULL_CLAIM_EVERY_S is what tries it again.
+            return not storage_down()
         return row is not None
 
 

@@ -19,11 +19,13 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from matplotlib.axes import Axes
+from matplotlib.ticker import MaxNLocator
 
 from server.schemas import SessionPublic
 
 PlotKind = Literal["coverage", "si"]
-PLOT_VERSION = 1
+PLOT_VERSION = 2
 """Part of every ETag: bump when the drawing changes, so browsers drop old PNGs."""
 
 
@@ -73,6 +75,25 @@ def etag_matches(if_none_match: str | None, etag: str) -> bool:
     return "*" in tags or etag in tags
 
 
+MIN_X_SPAN = 5
+"""An x axis (episodes, preference answers) spans at least 5 whole numbers: a first
+point sits at the left of a readable axis instead of alone on one running 0.96-1.04."""
+
+
+def _integer_x(ax: Axes, first: int, last: int) -> None:
+    ax.set_xlim(first - 0.5, max(last, first + MIN_X_SPAN - 1) + 0.5)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))
+
+
+def _padded_y(ax: Axes, values: list[float], min_span: float) -> None:
+    """Y limits around `values` with a margin, at least `min_span` tall."""
+    if not values:
+        return
+    lo, hi = min(values), max(values)
+    pad = max((hi - lo) * 0.1, (min_span - (hi - lo)) / 2, 0.0)
+    ax.set_ylim(lo - pad, hi + pad)
+
+
 def session_plot_png(session: SessionPublic, kind: PlotKind) -> bytes:
     """Coverage per episode, or the SI estimate (with the true φ) and its error per step."""
     fig, ax = plt.subplots(figsize=(4.8, 3.0), dpi=100)
@@ -95,16 +116,31 @@ def session_plot_png(session: SessionPublic, kind: PlotKind) -> bytes:
             )
             ax.legend(loc="lower right", fontsize=8, frameon=False)
         ax.set_ylim(0, 1.05)
+        last = len(episodes) + (m.current_episode_coverage is not None)
+        _integer_x(ax, 1, last)
         ax.set_xlabel("episode")
         ax.set_ylabel("fraction of cells wiped")
-        if not episodes and m.current_episode_coverage is None:
-            ax.text(0.5, 0.5, "no step answered yet", ha="center", transform=ax.transAxes)
+        if not last:
+            ax.text(
+                0.5,
+                0.5,
+                "Coverage per episode appears here\nafter the first feedback step",
+                ha="center",
+                va="center",
+                transform=ax.transAxes,
+            )
     else:
         steps = [p.step for p in m.si]
         ax.plot(steps, [p.estimate for p in m.si], marker="o", color="#0b5cad", label="SI estimate")
         if session.true_phi is not None:
             ax.axhline(session.true_phi, color="#1a7f37", ls="--", label="true φ")
-        ax.set_xlabel("preference step")
+        _integer_x(ax, 0, max(steps, default=0))  # step 0: the estimate before any answer
+        shown = [p.estimate for p in m.si]
+        if session.true_phi is not None:
+            shown.append(session.true_phi)
+        # At least 2 % of the values' size tall (0.02 m of desk height, 0.02 kg per kg).
+        _padded_y(ax, shown, 0.02 * max((abs(v) for v in shown), default=1.0))
+        ax.set_xlabel("preference answers")
         ax.set_ylabel("φ estimate")
         errors = [(p.step, p.error) for p in m.si if p.error is not None]
         if errors:
@@ -117,8 +153,16 @@ def session_plot_png(session: SessionPublic, kind: PlotKind) -> bytes:
                 label="|error|",
             )
             twin.set_ylabel("|error|", color="#b3261e")
+            twin.set_ylim(0, max(e for _, e in errors) * 1.15 or 1.0)
         if not steps:
-            ax.text(0.5, 0.5, "no preference answered yet", ha="center", transform=ax.transAxes)
+            ax.text(
+                0.5,
+                0.5,
+                "The SI estimate appears here\nafter the first preference answer",
+                ha="center",
+                va="center",
+                transform=ax.transAxes,
+            )
         ax.legend(loc="upper left", fontsize=8, frameon=False)
     ax.grid(alpha=0.3)
     fig.tight_layout()

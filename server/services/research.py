@@ -5,6 +5,7 @@ Exports live in `server.services.exports`, the session replay in `server.service
 
 from __future__ import annotations
 
+from pydantic import BaseModel, Field
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, object_session
 
@@ -19,7 +20,75 @@ from server.schemas import (
     StepTruth,
 )
 from server.services.studies import study_config
-from server.statuses import QueryKind, SessionStatus
+from server.statuses import CONTROLLER_PENDING, QueryKind, QueryRole, SessionStatus
+
+
+class AnswerCounts(BaseModel):
+    """A session's answers in the study's own terms."""
+
+    data: int = Field(
+        description="answers that count toward the budget (catch and repeat "
+        "queries included: they are part of it)"
+    )
+    practice: int = Field(description="answers to the tutorial's practice queries (not data)")
+    catch: int = Field(description="answers to catch queries (known answer, quality control)")
+    repeat: int = Field(description="answers to repeated queries (test-retest)")
+
+
+class SessionRowPublic(SessionPublic):
+    """A session as the dashboard lists it: `SessionPublic` with its answers counted by
+    role and its controller in words."""
+
+    counts: AnswerCounts
+    controller_text: str = Field(description="the controller, for people to read")
+
+
+class SessionRowsPublic(BaseModel):
+    data: list[SessionRowPublic]
+    count: int
+
+
+def controller_text(label: str, task: str) -> str:
+    """The controller label a render worker stored (`core.policy.learned.load_or_expert`:
+    "pi_actual", or "expert (pi_actual unavailable: <error>)") in a researcher's words:
+    what runs the arm and, when the trained policy is missing, how to make it."""
+    if label == "pi_actual":
+        return "trained policy (π_actual)"
+    if label == CONTROLLER_PENDING:
+        return "not chosen yet (first clip not rendered)"
+    if label.startswith("expert ("):
+        return f"expert controller (no trained policy: run `coachlab pretrain --task {task}`)"
+    if label == "expert":
+        return "expert controller"
+    return label
+
+
+def answer_counts(db: Session | None, s: StudySession) -> AnswerCounts:
+    by_role: dict[str, int] = {}
+    if db is not None:
+        rows = db.execute(
+            select(Query.role, func.count())
+            .join(Answer, Answer.query_id == Query.id)
+            .where(Answer.session_id == s.id)
+            .group_by(Query.role)
+        ).all()
+        by_role = {str(role): int(n) for role, n in rows}
+    practice = by_role.get(QueryRole.PRACTICE, 0)
+    return AnswerCounts(
+        data=sum(by_role.values()) - practice,
+        practice=practice,
+        catch=by_role.get(QueryRole.CATCH, 0),
+        repeat=by_role.get(QueryRole.REPEAT, 0),
+    )
+
+
+def session_row(s: StudySession) -> SessionRowPublic:
+    db = object_session(s)
+    return SessionRowPublic(
+        **session_public(s).model_dump(),
+        counts=answer_counts(db, s),
+        controller_text=controller_text(s.controller, study_config(s.study).task),
+    )
 
 
 def session_public(s: StudySession) -> SessionPublic:
@@ -52,11 +121,11 @@ def session_public(s: StudySession) -> SessionPublic:
     )
 
 
-def sessions_of(db: Session, study: Study) -> list[SessionPublic]:
+def sessions_of(db: Session, study: Study) -> list[SessionRowPublic]:
     rows = db.scalars(
         select(StudySession).where(StudySession.held_in(study.id)).order_by(StudySession.created_at)
     ).all()
-    return [session_public(s) for s in rows]
+    return [session_row(s) for s in rows]
 
 
 def query_truth(db: Session, s: StudySession, q: Query) -> QueryTruthPublic:

@@ -18,7 +18,6 @@ import asyncio
 import contextlib
 import logging
 import math
-import sqlite3
 from dataclasses import dataclass
 from datetime import datetime
 
@@ -28,6 +27,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.models import Query, utcnow
 from server.services import jobs
+from server.services.health import ReadConnection
 from server.services.job_keys import KeyKind
 from server.statuses import QueryStatus
 
@@ -52,7 +52,7 @@ class ReadyWaiter:
         """On SQLite, poll on a plain read connection of this file: a WAL reader takes no
         lock, where a session of the app's engine begins every transaction IMMEDIATE
         (a write lock that render workers storing clips would queue behind)."""
-        self._conn: sqlite3.Connection | None = None
+        self._reader: ReadConnection | None = None
         self._waiters: dict[Key, set[asyncio.Event]] = {}
         self._task: asyncio.Task[None] | None = None
         self.checks = 0
@@ -111,13 +111,14 @@ class ReadyWaiter:
         return {(str(s), int(q)) for s, q in rows}
 
     def _ready_sqlite(self, keys: list[Key]) -> set[Key]:
-        if self._conn is None:
-            self._conn = sqlite3.connect(
-                self.sqlite_path, timeout=5.0, isolation_level=None, check_same_thread=False
-            )
+        if self._reader is None:
+            self._reader = ReadConnection(self.sqlite_path, timeout=5.0)
+        conn = self._reader.get()
+        if conn is None:  # the storage refuses writes: nothing new until it takes them
+            return set()
         sessions = sorted({s for s, _ in keys})
         marks = ",".join("?" * len(sessions))
-        rows = self._conn.execute(
+        rows = conn.execute(
             f"SELECT session_id, seq FROM queries WHERE status = ? AND session_id IN ({marks})",
             [QueryStatus.READY, *sessions],
         ).fetchall()

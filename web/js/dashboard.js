@@ -1,6 +1,6 @@
 // Researcher dashboard: token login, studies, a create form, live sessions, plots, export.
 
-import { ApiError, API, fieldErrors, request } from "./api.js";
+import { ApiError, API, Unreachable, fieldErrors, request } from "./api.js";
 import { crowdBody, showPlatformLink } from "./crowd_form.js";
 import { textsBody } from "./texts.js";
 import { showReplay } from "./replay.js";
@@ -13,6 +13,12 @@ let selectedStudy = null;
 let selectedSession = null;
 let timer = null;
 /** The export formats a study row offers (docs/exports.md). */
+/** A session's status in words. */
+const STATUS_WORDS = {
+  active: "answering",
+  complete: "complete",
+  screened_out: "screened out",
+};
 const EXPORTS = [
   ["jsonl", "JSON Lines"],
   ["csv", "CSV"],
@@ -22,6 +28,17 @@ const EXPORTS = [
 function showError(message) {
   $("error").textContent = message;
   $("error").hidden = !message;
+}
+
+/** What went wrong, in words for the researcher (never an exception's name). */
+function problem(err) {
+  if (err instanceof Unreachable) {
+    return err.detail
+      ? `The server cannot take requests right now: ${err.detail}.`
+      : "The server cannot be reached right now; the dashboard refreshes once it is back.";
+  }
+  if (err instanceof ApiError) return err.message;
+  return "Something on this page went wrong; reloading it may help.";
 }
 
 const api = (method, path, body) => request(method, path, { token, body });
@@ -35,10 +52,21 @@ async function login(candidate) {
   $("logout").hidden = false;
   await refreshStudies();
   let ticks = 0;
+  // One refresh at a time: a tick that finds the last one still running (a slow server)
+  // is skipped, so plots and tables are never fetched twice over, nor one load cut off
+  // by the next.
+  let running = false;
   timer = setInterval(() => {
+    if (running) return;
     ticks += 1;
+    running = true;
     const work = ticks % 3 === 0 ? refreshStudies() : refreshSessions();
-    work.catch((e) => showError(e.message));
+    work
+      .then(() => showError(""))
+      .catch((e) => showError(problem(e)))
+      .finally(() => {
+        running = false;
+      });
   }, 2000);
 }
 
@@ -55,6 +83,40 @@ function replaceRows(tbody, rows) {
 function cell(text) {
   const td = document.createElement("td");
   td.textContent = text;
+  return td;
+}
+
+/** A table's only row when it has none: what will appear there, and when. */
+function emptyRow(columns, text) {
+  const tr = document.createElement("tr");
+  tr.className = "empty";
+  const td = cell(text);
+  td.colSpan = columns;
+  tr.append(td);
+  return tr;
+}
+
+const ROLE_WORDS = [
+  ["practice", "practice", "practice"],
+  ["catch", "catch query", "catch queries"],
+  ["repeat", "repeat", "repeats"],
+];
+
+/** "40 / 40" in the study's own terms (answers that count toward the budget), with the
+ * practice answers (not data) and the catch and repeat queries (part of the budget)
+ * said apart beneath. */
+function answeredCell(s) {
+  const td = cell(`${s.counts.data} / ${s.budget}`);
+  td.className = "answered";
+  const parts = ROLE_WORDS.filter(([k]) => s.counts[k] > 0).map(
+    ([k, one, many]) => `${s.counts[k]} ${s.counts[k] === 1 ? one : many}`,
+  );
+  if (parts.length) {
+    const note = document.createElement("span");
+    note.className = "muted role-counts";
+    note.textContent = parts.join(" · ");
+    td.append(document.createElement("br"), note);
+  }
   return td;
 }
 
@@ -79,8 +141,9 @@ async function refreshStudies() {
     if (selectedStudy?.id === study.id) tr.classList.add("selected");
     const name = document.createElement("td");
     const pick = document.createElement("button");
-    pick.className = "secondary";
+    pick.className = "secondary study-name";
     pick.textContent = study.name;
+    pick.title = study.name; // the whole name, where a long one is cut short
     pick.setAttribute("aria-label", `Show sessions of ${study.name}`);
     pick.dataset.focusKey = `study-${study.id}`;
     pick.addEventListener("click", () => selectStudy(study));
@@ -100,12 +163,18 @@ async function refreshStudies() {
       b.dataset.export = format;
       b.dataset.focusKey = `export-${study.id}-${format}`;
       b.setAttribute("aria-label", `Export ${study.name} as ${b.textContent}`);
-      b.addEventListener("click", () => download(study, format).catch((e) => showError(e.message)));
+      b.addEventListener("click", () =>
+        download(study, format).catch((e) => showError(problem(e))),
+      );
       exp.append(b);
     }
     tr.append(name, cell(study.task), cell(study.mode), cell(String(study.n_sessions)), join, exp);
     return tr;
   });
+  if (!rows.length)
+    rows.push(
+      emptyRow(6, "No studies yet: create one below, and it appears here with its join link."),
+    );
   replaceRows($("studies"), rows);
   if (!selectedStudy && data.data.length) await selectStudy(data.data[0]);
 }
@@ -120,17 +189,27 @@ async function selectStudy(study) {
 }
 
 /** Show a plot, fetched only when it changed: the server names the data it drew in the
- * ETag and answers 304 (nothing drawn, nothing sent) while that data stays the same. */
+ * ETag and answers 304 (nothing drawn, nothing sent) while that data stays the same. The
+ * image is swapped only for a new ETag, and the old picture is let go once the new one
+ * has loaded, so no load is ever cut off by the next. */
 async function showPlot(img, path) {
   const headers = { Authorization: `Bearer ${token}` };
-  if (img.dataset.etag) headers["If-None-Match"] = img.dataset.etag;
+  const shown = img.dataset.path === path ? img.dataset.etag : "";
+  if (shown) headers["If-None-Match"] = shown;
   const response = await fetch(`${API}${path}`, { headers });
   if (response.status === 304 || !response.ok) return;
+  const etag = response.headers.get("ETag") || "";
   const blob = await response.blob();
+  if (etag && etag === shown) return; // the same picture: nothing to load
   const url = URL.createObjectURL(blob);
   const old = img.src;
-  img.src = url;
-  img.dataset.etag = response.headers.get("ETag") || "";
+  await new Promise((resolve) => {
+    img.addEventListener("load", resolve, { once: true });
+    img.addEventListener("error", resolve, { once: true });
+    img.src = url;
+  });
+  img.dataset.path = path;
+  img.dataset.etag = etag;
   img.dataset.bytes = String(blob.size);
   img.dataset.loaded = String(Number(img.dataset.loaded || 0) + 1);
   if (old.startsWith("blob:")) URL.revokeObjectURL(old);
@@ -172,22 +251,39 @@ async function refreshSessions() {
     tr.dataset.session = s.id;
     tr.append(
       id,
-      cell(s.status),
-      cell(`${s.answered} / ${s.budget}`),
-      cell(s.controller),
+      cell(STATUS_WORDS[s.status] ?? s.status),
+      answeredCell(s),
+      cell(s.controller_text),
       cell(cov.length ? cov[cov.length - 1].toFixed(2) : "—"),
       cell(last ? `${last.estimate.toFixed(3)} / ${last.error?.toFixed(3) ?? "?"}` : "—"),
     );
     return tr;
   });
+  if (!rows.length) {
+    rows.push(
+      emptyRow(
+        6,
+        "No sessions yet: each person who opens the join link appears here, with live " +
+          "coverage and system-ID plots below.",
+      ),
+    );
+  }
   replaceRows($("sessions"), rows);
   await showQuality(api, selectedStudy.id, $("quality-panel"));
   $("quality-panel").hidden = false;
   if (!selectedSession && data.data.length) selectedSession = data.data[0].id;
   $("plots").hidden = !selectedSession;
   if (selectedSession) {
-    await showPlot($("plot-coverage"), `/sessions/${selectedSession}/plots/coverage.png`);
-    await showPlot($("plot-si"), `/sessions/${selectedSession}/plots/si.png`);
+    // A study's plots only: coverage for feedback steps, the SI estimate for preferences.
+    const mode = selectedStudy.mode;
+    $("plot-coverage").closest("figure").hidden = mode === "preference";
+    $("plot-si").closest("figure").hidden = mode === "feedback";
+    if (mode !== "preference") {
+      await showPlot($("plot-coverage"), `/sessions/${selectedSession}/plots/coverage.png`);
+    }
+    if (mode !== "feedback") {
+      await showPlot($("plot-si"), `/sessions/${selectedSession}/plots/si.png`);
+    }
     await showReplay(api, selectedSession, $("replay"), token);
     $("replay-session").textContent = `· session ${selectedSession.slice(0, 8)}`;
   }
@@ -247,7 +343,7 @@ function main() {
       $("login-error").textContent =
         err instanceof ApiError && err.status === 401
           ? "That token was not accepted."
-          : `Could not log in: ${err.message}`;
+          : `Could not log in: ${problem(err)}`;
     }
   });
   $("logout").addEventListener("click", () => {
@@ -272,7 +368,7 @@ function main() {
       const errors =
         err instanceof ApiError && err.status === 422
           ? fieldErrors(err.detail)
-          : { _: err.message };
+          : { _: problem(err) };
       showFieldErrors(form, errors);
     }
   });

@@ -56,7 +56,8 @@ export class Outbox {
         }
         delay = 500;
       } catch (err) {
-        if (err instanceof Unreachable) {
+        // Unreachable, or the server failed to store it (5xx): keep it, try again.
+        if (err instanceof Unreachable || (err instanceof ApiError && err.status >= 500)) {
           if (!offline) {
             offline = true;
             this.onOffline();
@@ -65,7 +66,7 @@ export class Outbox {
           delay = Math.min(delay * 2, 5000);
           continue;
         }
-        // The server saw it and refused it (e.g. 409: this query already has an answer).
+        // The server saw it and refused it (4xx, e.g. 409: this query already has an answer).
         this._remove(answer.answer_id);
         if (err instanceof ApiError && err.status === 409) continue;
         throw err;

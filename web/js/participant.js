@@ -3,6 +3,7 @@
 import { ApiError, Unreachable, request, sleep } from "./api.js";
 import { joinRefusal, leave, linkStops, recruitmentBody, wireDecline } from "./crowd.js";
 import { FeedbackView } from "./feedback.js";
+import { renderGrid } from "./grid.js";
 import { newAnswerId, Outbox } from "./outbox.js";
 import { PreferenceView } from "./preference.js";
 import { askQuestionnaire } from "./questionnaire.js";
@@ -12,6 +13,25 @@ import { practiceResult, runTutorial } from "./tutorial.js";
 const $ = (id) => document.getElementById(id);
 const studyId = decodeURIComponent(location.pathname.split("/").filter(Boolean).pop());
 const storeKey = `coachlab.session.${studyId}`;
+// What the page last showed (progress, the query on screen), kept for a reload while
+// the server cannot be reached: the page redraws it instead of an empty stage.
+const viewKey = `coachlab.view.${studyId}`;
+
+function remember(patch) {
+  try {
+    sessionStorage.setItem(viewKey, JSON.stringify({ ...recalled(), ...patch }));
+  } catch {
+    // storage full or refused: a reload during an outage just shows less
+  }
+}
+
+function recalled() {
+  try {
+    return JSON.parse(sessionStorage.getItem(viewKey) || "{}") || {};
+  } catch {
+    return {};
+  }
+}
 
 const offline = (on) => {
   $("offline").hidden = !on;
@@ -24,6 +44,7 @@ function showError(message) {
 }
 
 function setProgress(progress) {
+  remember({ progress });
   const { answered, budget } = progress;
   $("progress-box").hidden = false;
   $("progress-label").textContent = `${answered} / ${budget}`;
@@ -60,7 +81,7 @@ async function join() {
 /** GET the next query, waiting out "rendering" and outages. The server holds the
  * request until the query is ready (long-poll, up to `wait_s`), so it shows the moment
  * rendering ends; "rendering" comes back only when that time ran out. */
-async function nextQuery(token, views) {
+async function nextQuery(token, views, onOffline) {
   for (;;) {
     try {
       const { data } = await request("GET", "/session/next?wait_s=5", { token });
@@ -83,9 +104,36 @@ async function nextQuery(token, views) {
         continue;
       }
       offline(true);
+      onOffline();
       await sleep(1000);
     }
   }
+}
+
+/** Redraw the query the participant was on (from `remember`) while the server cannot be
+ * reached after a reload: its question, its grid and move for a feedback step, and the
+ * progress; the clip comes back with the server, and the answer buttons with it. */
+function redrawRemembered(views) {
+  const { progress, query } = recalled();
+  if (progress) setProgress(progress);
+  if (!query) return;
+  $("stage-wait").hidden = true;
+  $("stage").dataset.query = query.id;
+  $("stage").dataset.kind = query.kind;
+  showQuestion(query);
+  if (query.kind === "feedback" && query.feedback) {
+    views.preference.hide();
+    $("feedback-view").hidden = false;
+    const view = query.feedback;
+    renderGrid($("grid"), view);
+    $("move-text").textContent =
+      `Planned move: ${view.move}. ${view.before.wiped.length} of ${view.rows * view.cols} ` +
+      `squares wiped (episode ${view.episode + 1}).`;
+  } else {
+    views.feedback.hide();
+    $("preference-view").hidden = false;
+  }
+  views.waiting(true);
 }
 
 async function finish(session, progress) {
@@ -106,22 +154,36 @@ async function run(session) {
   $("stage").hidden = false;
   // Until the first query is on screen the stage says so (rendering can take seconds).
   $("stage-wait").hidden = false;
-  const outbox = new Outbox(session.session_id, session.token, {
-    onOffline: () => offline(true),
-    onOnline: () => offline(false),
-  });
   const feedback = new FeedbackView(session.token);
   const preference = new PreferenceView(session.token);
   const views = {
+    feedback,
+    preference,
     waiting(on) {
       feedback.waiting(on);
       preference.waiting(on);
     },
   };
+  // Until the server has answered once, an outage shows what the page showed last.
+  let answered = false;
+  let redrawn = false;
+  const unreachable = () => {
+    if (answered || redrawn) return;
+    redrawn = true;
+    redrawRemembered(views);
+  };
+  const outbox = new Outbox(session.session_id, session.token, {
+    onOffline: () => {
+      offline(true);
+      unreachable();
+    },
+    onOnline: () => offline(false),
+  });
   // Answers given before a reload or an outage go first.
   await outbox.flush();
   for (;;) {
-    const next = await nextQuery(session.token, views);
+    const next = await nextQuery(session.token, views, unreachable);
+    answered = true;
     setProgress(next.progress);
     if (next.status === "complete") return finish(session, next.progress);
     $("stage-wait").hidden = true;
@@ -129,6 +191,7 @@ async function run(session) {
     // Which query is on screen: lets tests and assistive tools follow the flow.
     $("stage").dataset.query = query.id;
     $("stage").dataset.kind = query.kind;
+    remember({ query });
     const view = query.kind === "feedback" ? feedback : preference;
     (view === feedback ? preference : feedback).hide();
     showQuestion(query);
@@ -163,7 +226,8 @@ function main() {
         sessionStorage.removeItem(storeKey);
         showError("Your session has expired. Reload the page to start again.");
       } else {
-        showError(`Something went wrong: ${err.message}`);
+        console.error(err); // the details for whoever debugs it, not for the participant
+        showError("Something went wrong. Reload the page to go on: your answers are kept.");
       }
     });
   if (saved) {
@@ -182,7 +246,10 @@ function main() {
       showError(
         err instanceof ApiError && err.status === 404
           ? "This study does not exist. Check the link you were given."
-          : (joinRefusal(err) ?? `Could not join: ${err.message}`),
+          : (joinRefusal(err) ??
+              (err instanceof Unreachable
+                ? "The server can't be reached right now. Try again in a moment."
+                : `Could not join: ${err.message}`)),
       );
     }
   });
