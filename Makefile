@@ -59,13 +59,21 @@ lint: $(STAMP) $(NODE_STAMP)
 
 # The benchmarks in bench/ (not installed: `coachlab bench` finds them next to core/ in
 # this checkout, which the editable install above points at).
-bench: $(STAMP)
+bench: $(STAMP) $(NODE_STAMP)
 	mkdir -p results
 	$(BIN)/coachlab bench sim --out results/bench_sim.json
 	$(BIN)/coachlab bench render --out results/bench_render.json
+	$(BIN)/coachlab bench page --out results/bench_page.json
 
 figures: $(STAMP)
 	$(BIN)/coachlab experiment fig6 --out results/fig6
 
 clean:
 	rm -rf $(VENV) $(INTEROP_VENV) node_modules results .pytest_cache .mypy_cache .ruff_cache
+
+# The compose stack for real (deploy/test_compose.py): the images built from Debian's
+# packages and a wheelhouse, the stack on 127.0.0.1, a study through it, a restart and a
+# scale-out; starts a Docker engine if none answers (root). docs/deploy.md.
+.PHONY: test-compose
+test-compose: $(STAMP) $(NODE_STAMP)
+	$(BIN)/python deploy/test_compose.py

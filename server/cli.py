@@ -47,6 +47,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="render workers as separate processes (`coachlab worker render`), so rendering "
         "does not share the API's GIL (default 2; 0: one render thread in this process)",
     )
+    serve.add_argument(
+        "--web-concurrency",
+        type=int,
+        default=None,
+        metavar="N",
+        help="API server processes (uvicorn workers) sharing the port, meant for PostgreSQL "
+        "(default COACHLAB_WEB_CONCURRENCY, else 1)",
+    )
     serve.set_defaults(func=_serve)
 
     worker = sub.add_parser("worker", help="run one worker against the configured database")
@@ -201,7 +209,23 @@ def _serve(args: argparse.Namespace) -> int:
         if procs:
             pids = ", ".join(str(p.pid) for p in procs)
             print(f"  render worker processes: {pids}", flush=True)
-        uvicorn.run(app, host=host, port=port, log_level="warning")
+        processes = args.web_concurrency or int(os.environ.get("COACHLAB_WEB_CONCURRENCY") or 1)
+        if processes > 1:  # each process builds its app from the environment
+            print(f"  API processes: {processes}", flush=True)
+            uvicorn.run(
+                "server.app:create_app",
+                factory=True,
+                host=host,
+                port=port,
+                workers=processes,
+                # uvicorn kills a process that answers its supervisor's ping later than
+                # this, starting ones included: 5 s (its default) is less than importing
+                # the app takes on a busy machine, which then restarts them in a loop.
+                timeout_worker_healthcheck=60,
+                log_level="warning",
+            )
+        else:
+            uvicorn.run(app, host=host, port=port, log_level="warning")
     except KeyboardInterrupt:
         pass  # Ctrl-C, or SIGTERM (`_terminate`): a requested shutdown, cleaned up below
     finally:
