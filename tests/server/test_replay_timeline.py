@@ -52,7 +52,7 @@ def test_preference_timeline_lists_clips_answers_and_estimates(
     assert t["task"] == "wipe" and t["true_phi"] == 0.84 and len(t["entries"]) == 2
     for entry, shown in zip(t["entries"], seen, strict=True):
         assert entry["query_id"] == shown["id"] and entry["role"] == "learn"
-        assert [c["url"] for c in entry["clips"]] == [c["url"] for c in shown["clips"]]
+        assert [c["id"] for c in entry["clips"]] == [c["id"] for c in shown["clips"]]
         assert len(entry["candidates"]) == 2
     first, second = t["entries"]
     assert first["answer"]["kind"] == "choice" and first["answer"]["choice"] == 1

@@ -145,7 +145,9 @@ def test_clip_storage_outage_mid_session(tmp_path: Path) -> None:
         started = time.monotonic() - t0
         data = tmp_path / "data"
         db_path = data / "coachlab.db"
-        study = srv.create_study(small_both_study("storage", BUDGET))
+        # MP4 clips: they are the files the outage takes away (a browser study's state
+        # clips live in the database, with the rest of the store).
+        study = srv.create_study({**small_both_study("storage", BUDGET), "clips": "video"})
         people = People(srv.url, study, PARTICIPANTS).start()
         _wait("a first answer from everyone", lambda: all(r.acked for r in people.runs), 240)
         clips, away = data / "clips", data / "clips.away"

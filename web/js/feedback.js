@@ -29,6 +29,8 @@ export class FeedbackView {
     const view = query.feedback;
     this.root.hidden = false;
     const clip = query.clips[0];
+    // No verdict until this step's clip is on screen (the last step's buttons are off).
+    for (const b of this.buttons) b.disabled = true;
     if (this.shownId !== clip.id) {
       this.shownId = clip.id;
       await this.clip.show(clip, this.token);

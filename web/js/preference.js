@@ -70,6 +70,8 @@ export class PreferenceView {
 
   async ask(query) {
     this.root.hidden = false;
+    // No choice until this query's clips are on screen (the last query's buttons go).
+    this.choices.replaceChildren();
     await this._buildClips(query);
     const n = query.clips.length;
     const allowed = new Set(query.preference?.allowed || ["choice", "tie", "cant_tell"]);
