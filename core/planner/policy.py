@@ -16,6 +16,7 @@ feedback says makes the planner leave by a revisit rather than bump again
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -28,6 +29,26 @@ N_FEATURES = 2
 """φ(s, a): (neighbour in direction a is wiped, neighbour in direction a is a wall)."""
 
 
+@functools.cache
+def feature_table(rows: int, cols: int) -> FloatArray:
+    """φ(s, a) for every state and move, (states, moves, N_FEATURES), read-only: built once
+    per grid size (its loops cost ~4 ms on a 3 x 3 grid, and the server rebuilds a
+    session's policy for every update and every look at its likely moves)."""
+    n_moves = len(Move)
+    table = np.zeros((rows * cols * (1 << n_moves), n_moves, N_FEATURES))
+    for r in range(rows):
+        for c in range(cols):
+            for mask in range(1 << n_moves):
+                s = (r * cols + c) * (1 << n_moves) + mask
+                for move in Move:
+                    dr, dc = move.delta
+                    wall = not (0 <= r + dr < rows and 0 <= c + dc < cols)
+                    blocked = bool(mask >> move & 1)
+                    table[s, move] = (float(blocked and not wall), float(wall))
+    table.flags.writeable = False
+    return table
+
+
 class GridFeatures:
     """φ(s, a) for the grid world's states s = cell * 16 + wiped-or-wall mask."""
 
@@ -35,18 +56,7 @@ class GridFeatures:
         if rows < 1 or cols < 1:
             raise ValueError(f"need rows, cols >= 1, got {rows}, {cols}")
         self.rows, self.cols = int(rows), int(cols)
-        n_moves = len(Move)
-        table = np.zeros((rows * cols * (1 << n_moves), n_moves, N_FEATURES))
-        for r in range(rows):
-            for c in range(cols):
-                for mask in range(1 << n_moves):
-                    s = (r * cols + c) * (1 << n_moves) + mask
-                    for move in Move:
-                        dr, dc = move.delta
-                        wall = not (0 <= r + dr < rows and 0 <= c + dc < cols)
-                        blocked = bool(mask >> move & 1)
-                        table[s, move] = (float(blocked and not wall), float(wall))
-        self.table: FloatArray = table
+        self.table: FloatArray = feature_table(self.rows, self.cols)
 
     @property
     def n_states(self) -> int:
