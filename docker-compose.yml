@@ -61,8 +61,9 @@ services:
         BASE_IMAGE: ${COACHLAB_BASE_IMAGE:-debian:bookworm-slim}
         PIP_SOURCE: ${COACHLAB_PIP_SOURCE:-auto}
     image: ${COACHLAB_IMAGE:-coachlab:latest}
-    # Migrates (one process at a time: an advisory lock), pretrains into the models volume
-    # if it holds no checkpoints (progress in `docker compose logs server`), then serves.
+    # Migrates (one process at a time: an advisory lock) and serves; if the models volume
+    # holds no checkpoints it pretrains into it beside serving (progress in `docker compose
+    # logs server`); restart the workers once it says the models are ready.
     command: ["coachlab", "serve", "--no-workers"]
     init: true
     restart: unless-stopped

@@ -37,7 +37,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--quick-pretrain",
         action="store_true",
         help="if checkpoints are missing, make tiny ones (`pretrain --quick`, ~10 s a task) "
-        "instead of the full models (~1-3 min a task)",
+        "instead of the full models (in the background: wipe ~1.5 min, push ~6 min)",
     )
     serve.add_argument(
         "--render-workers",
@@ -114,7 +114,61 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     jretry.set_defaults(func=_jobs_retry)
 
 
-def _pretrain_if_needed(settings: object, quick: bool = False) -> None:
+PRETRAIN_ESTIMATE = {"wipe": "~1.5 min", "push": "~6 min"}
+"""A full `coachlab pretrain` per task on 2 cores (measured: wipe 90 s, push 352 s)."""
+
+
+class BackgroundPretraining:
+    """`coachlab pretrain` for each task without checkpoints, one after the other, in a
+    subprocess beside the running server: the first page answers at once, with the
+    expert P filming; the trained models are used from the next start (running workers
+    keep the controller they loaded, and clips are keyed by it: `note_loaded_policy`)."""
+
+    def __init__(self, tasks: list[str], models_dir: Path | None, quick: bool) -> None:
+        self.tasks, self.models_dir, self.quick = tasks, models_dir, quick
+        self.proc: subprocess.Popen[bytes] | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="coachlab-pretrain", daemon=True)
+
+    def start(self) -> BackgroundPretraining:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        for task in self.tasks:
+            if self._stop.is_set():
+                return
+            cmd = [*CLI, "pretrain", "--task", task, *(["--quick"] if self.quick else [])]
+            if self.models_dir is not None:
+                cmd += ["--models-dir", str(self.models_dir)]
+            self.proc = subprocess.Popen(cmd)
+            rc = self.proc.wait()
+            if self._stop.is_set():
+                return
+            if rc != 0:
+                print(
+                    f"pretraining {task} failed (exit {rc}): the expert keeps filming", flush=True
+                )
+                continue
+            print(f"pretraining {task}: done", flush=True)
+        print(
+            "pretrained models are ready: restart `coachlab serve` to film with them "
+            "(until then the expert P films every clip)",
+            flush=True,
+        )
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+
+
+def _pretrain_in_background(settings: object, quick: bool = False) -> BackgroundPretraining | None:
+    """Start pretraining the tasks that have no checkpoint yet (None: none missing)."""
     from core.policy.learned import checkpoint_path
     from server.settings import Settings
 
@@ -125,21 +179,15 @@ def _pretrain_if_needed(settings: object, quick: bool = False) -> None:
         if not checkpoint_path(t, "policy", settings.models_dir).is_file()
     ]
     if not missing:
-        return
+        return None
     for task in missing:
-        kind = "quick" if quick else "full (~1-3 min)"
+        kind = "quick (~10 s)" if quick else f"full ({PRETRAIN_ESTIMATE[task]} on 2 cores)"
         print(
-            f"pretraining {task}: no checkpoint yet, {kind} `coachlab pretrain --task {task}`"
-            " (progress follows) ...",
+            f"pretraining {task} in the background: no checkpoint yet, {kind} "
+            f"`coachlab pretrain --task {task}`; the expert P films until the next start",
             flush=True,
         )
-        cmd = [*CLI, "pretrain", "--task", task]
-        cmd += ["--quick"] if quick else []
-        if settings.models_dir is not None:
-            cmd += ["--models-dir", str(settings.models_dir)]
-        rc = subprocess.call(cmd)
-        if rc != 0:
-            print(f"pretraining {task} failed (exit {rc}): falling back to the expert", flush=True)
+    return BackgroundPretraining(missing, settings.models_dir, quick).start()
 
 
 def _skip_final_collection() -> None:
@@ -174,14 +222,13 @@ def _serve(args: argparse.Namespace) -> int:
     settings = Settings()
     host = args.host or settings.host
     port = args.port or settings.port
-    if not args.no_pretrain:
-        _pretrain_if_needed(settings, quick=args.quick_pretrain)
     migrate(settings)
     factory = make_session_factory(make_engine(settings))
     demos = bootstrap(settings, factory)
     app = create_app(settings, factory)
     procs: list[subprocess.Popen[bytes]] = []
     workers: list[Worker] = []
+    pretraining = None
     try:  # from the first worker on: whatever ends this, the `finally` stops them all
         if args.no_workers:
             pass
@@ -193,6 +240,8 @@ def _serve(args: argparse.Namespace) -> int:
                 procs.append(subprocess.Popen(cmd))
         else:
             workers = start_threads(settings)
+        if not args.no_pretrain:
+            pretraining = _pretrain_in_background(settings, quick=args.quick_pretrain)
         url = f"http://{host}:{port}"
         print(f"CoachLab at {url}  (API docs {url}/docs)", flush=True)
         for s in demos:
@@ -230,6 +279,8 @@ def _serve(args: argparse.Namespace) -> int:
         pass  # Ctrl-C, or SIGTERM (`_terminate`): a requested shutdown, cleaned up below
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second TERM must not cut it short
+        if pretraining is not None:
+            pretraining.stop()
         for w in workers:
             w.stop.set()
         for p in procs:

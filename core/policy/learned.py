@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -66,8 +67,20 @@ class PolicyController:
         return np.clip(self._forward(x), -1.0, 1.0).astype(np.float32)
 
     def save(self, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        torch.save({"task": self.task, **self.net.to_checkpoint()}, path)
+        atomic_torch_save({"task": self.task, **self.net.to_checkpoint()}, path)
+
+
+def atomic_torch_save(obj: Any, path: Path) -> None:
+    """torch.save into a hidden file beside `path`, then rename it into place: a reader
+    (a worker starting while `coachlab serve` pretrains beside it) sees the old file or
+    the whole new one, never half of it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def load_or_expert(task: str, models_dir: Path | None = None) -> tuple[LowLevelController, str]:

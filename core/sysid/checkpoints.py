@@ -11,15 +11,14 @@ from typing import Any
 
 import torch
 
-from core.policy.learned import require_checkpoint
+from core.policy.learned import atomic_torch_save, require_checkpoint
 from core.sysid.models import OSIModel, SIModel
 from core.types import check_task
 
 
 def save_model(model: SIModel | OSIModel, task: str, path: Path, **extra: Any) -> None:
     """torch.save the model's checkpoint dict with its task and any extra metadata."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"task": check_task(task), **model.to_checkpoint(), **extra}, path)
+    atomic_torch_save({"task": check_task(task), **model.to_checkpoint(), **extra}, path)
 
 
 def _load(task: str, kind: str, models_dir: Path | None) -> dict[str, Any]:

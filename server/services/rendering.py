@@ -279,8 +279,27 @@ _DIGESTS: dict[tuple[Path, int, int], str] = {}
 """Checkpoint hashes by (path, mtime, size): read once per version of the file."""
 
 
+_LOADED: dict[tuple[str, str], str] = {}
+"""The version of the controller this process loaded, per (task, models dir)."""
+
+
+def note_loaded_policy(task: str, models_dir: Path | None, label: str) -> None:
+    """Record what this process's workers film `task` with (`load_or_expert`'s label):
+    from then on its clips are keyed by that, not by whatever the models folder holds
+    now, so checkpoints written while the server runs (`coachlab serve` pretrains in the
+    background) never label clips the expert filmed, or the other way round."""
+    version = _file_version(task, models_dir) if label == "pi_actual" else "expert"
+    _LOADED[(task, str(models_dir))] = version
+
+
 def policy_version(task: str, models_dir: Path | None) -> str:
-    """Which π_actual films `task`'s clips: its checkpoint's hash, or 'expert'."""
+    """Which π_actual films `task`'s clips: the one this process loaded
+    (`note_loaded_policy`), else its checkpoint's hash, or 'expert'."""
+    loaded = _LOADED.get((task, str(models_dir)))
+    return loaded if loaded is not None else _file_version(task, models_dir)
+
+
+def _file_version(task: str, models_dir: Path | None) -> str:
     from core.policy.learned import checkpoint_path
 
     path = checkpoint_path(task, "policy", models_dir)

@@ -122,8 +122,10 @@ class Controllers:
     def _load(self, task: str) -> tuple[Any, str]:
         if task not in self._loaded:
             from core.policy.learned import load_or_expert
+            from server.services.rendering import note_loaded_policy
 
             self._loaded[task] = load_or_expert(task, self.settings.models_dir)
+            note_loaded_policy(task, self.settings.models_dir, self._loaded[task][1])
         return self._loaded[task]
 
     def controller(self, task: str) -> Any:
