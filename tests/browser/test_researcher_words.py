@@ -11,7 +11,10 @@
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -139,11 +142,18 @@ def test_no_exception_names_without_models(server: ServerProcess, page: Any) -> 
 
 
 def test_no_exception_names_with_models(tmp_path: Path, page: Any) -> None:
+    """With the default models directory's checkpoints, or (none there) tiny ones made
+    for the test (`coachlab pretrain --task wipe --quick`, ~10 s): real checkpoints the
+    server loads either way."""
     policy = checkpoint_path("wipe", "policy")
+    models = policy.parent
     if not policy.is_file():
-        pytest.skip(f"no trained models in the default models directory ({policy.parent})")
+        models = tmp_path / "models"
+        cmd = [sys.executable, "-m", "coachlab.cli", "pretrain", "--task", "wipe", "--quick"]
+        env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        subprocess.run([*cmd, "--models-dir", str(models)], env=env, check=True, timeout=300)
     srv = ServerProcess(tmp_path)
-    srv.env["COACHLAB_MODELS_DIR"] = str(policy.parent)
+    srv.env["COACHLAB_MODELS_DIR"] = str(models)
     srv.start()
     try:
         _pages_show_no_exception_names(srv, page)
