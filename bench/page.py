@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import functools
 import os
-import shutil
 import socket
 import statistics
 import subprocess
@@ -25,25 +24,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
-from urllib.parse import urlsplit
 
 import httpx
 
+from core.experiments.chromium import CHROMIUM_FLAGS, find_chromium, route_bytes
 from core.types import Task
 
-CHROMIUM_FLAGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--enable-unsafe-swiftshader",
-    "--use-angle=swiftshader",
-    "--enable-webgl",
-    "--ignore-gpu-blocklist",
-]
-"""Headless Chromium with WebGL2 through ANGLE on SwiftShader (a CPU rasteriser)."""
 FIXTURES = "/api/v1/bench-fixtures"
 WIDTH, HEIGHT = 640, 480
 TOKEN = "bench-page-researcher-token-0123456789"
@@ -130,23 +116,10 @@ def serve() -> Iterator[str]:
 
 
 def chromium_executable(given: str | None) -> str:
-    path = given or shutil.which("chromium") or shutil.which("chromium-browser")
+    path = find_chromium(given)
     if not path:
         raise SystemExit("no Chromium found: install it or pass --chromium")
     return path
-
-
-def route_fixtures(page: Any, bodies: dict[str, tuple[bytes, str]]) -> None:
-    """Answer the fixture URLs with the bytes Python made (matched on the path alone)."""
-
-    def handle(route: Any) -> None:
-        hit = bodies.get(urlsplit(route.request.url).path)
-        if hit is None:
-            route.fulfill(status=404, body="no such fixture")
-        else:
-            route.fulfill(status=200, body=hit[0], content_type=hit[1])
-
-    page.route(lambda url: urlsplit(url).path.startswith(FIXTURES + "/"), handle)
 
 
 def _record_error(errors: list[str], exc: Any) -> None:
@@ -186,7 +159,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 page = ctx.new_page()
                 errors: list[str] = []
                 page.on("pageerror", functools.partial(_record_error, errors))
-                route_fixtures(page, bodies)
+                route_bytes(page, FIXTURES, bodies)
                 page.goto(viewer_url(base, task, args.mode))
                 page.wait_for_function("() => window.coachlabViewer", timeout=30_000)
                 page.evaluate("() => window.coachlabViewer.ready")

@@ -23,8 +23,6 @@ from __future__ import annotations
 import base64
 import http.server
 import mimetypes
-import os
-import shutil
 import tempfile
 import threading
 import zlib
@@ -40,6 +38,7 @@ import numpy as np
 
 from core.clips import PreferenceSimulator, worker_renderer
 from core.clips.simulators import FilmedPreference
+from core.experiments.chromium import CHROMIUM_FLAGS, find_chromium
 from core.policy.controller import LowLevelController
 from core.render.encode import Clip, Frame
 from core.render.manifest import task_manifest
@@ -50,19 +49,6 @@ from core.types import Task
 SIZE = (320, 240)
 """The render workers' clip size, the pixel teacher's calibrated one
 (`core.experiments.pixel_films.SERVER_SIZE`)."""
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    # WebGL2 without a GPU: ANGLE on SwiftShader, as the browser tests run the player.
-    "--enable-unsafe-swiftshader",
-    "--use-angle=swiftshader",
-    "--enable-webgl",
-    "--ignore-gpu-blocklist",
-]
 FIXTURES = "/fixtures"
 RELOAD_EVERY = 200
 """Clips one page load draws before the viewer is opened afresh (bounds what a long run
@@ -92,20 +78,14 @@ def three_dir() -> Path:
 
 
 def chromium_path(given: str | None = None) -> str:
-    """The Chromium to drive: `given`, $COACHLAB_CHROMIUM, /usr/bin/chromium or one on PATH."""
-    for candidate in (
-        given,
-        os.environ.get("COACHLAB_CHROMIUM"),
-        "/usr/bin/chromium",
-        shutil.which("chromium"),
-        shutil.which("chromium-browser"),
-    ):
-        if candidate and Path(candidate).is_file():
-            return candidate
-    raise BrowserUnavailable(
-        "browser frames need Chromium: install Debian's `chromium` "
-        "(or set COACHLAB_CHROMIUM to a Chromium executable)"
-    )
+    """The Chromium to drive (`find_chromium`), or BrowserUnavailable saying how to get one."""
+    path = find_chromium(given)
+    if path is None:
+        raise BrowserUnavailable(
+            "browser frames need Chromium: install Debian's `chromium` "
+            "(or set COACHLAB_CHROMIUM to a Chromium executable)"
+        )
+    return path
 
 
 def frame_indices(n_frames: int, fps: int) -> list[int]:
@@ -254,7 +234,7 @@ class BrowserPage:
         self._stack.callback(server.shutdown)
         self.base = f"http://127.0.0.1:{server.server_address[1]}"
         pw = self._stack.enter_context(sync_playwright())
-        browser = pw.chromium.launch(executable_path=executable, args=CHROMIUM_ARGS)
+        browser = pw.chromium.launch(executable_path=executable, args=CHROMIUM_FLAGS)
         self._stack.callback(browser.close)
         context = browser.new_context(
             viewport={"width": self.width + 40, "height": self.height + 40},

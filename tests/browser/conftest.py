@@ -7,7 +7,6 @@ CI a missing browser is an error (`.ci/run` installs chromium).
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 from collections.abc import Iterator
 from pathlib import Path
@@ -16,36 +15,20 @@ from typing import Any
 import httpx
 import pytest
 
+from core.experiments.chromium import CHROMIUM_FLAGS, find_chromium
 from tests.support.harness import free_port, serve_argv, serve_env, stop_process, wait_healthy
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts" / "screenshots"
 TOKEN = "browser-researcher-token-0123456789"
 CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
+    *CHROMIUM_FLAGS,
     "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--autoplay-policy=no-user-gesture-required",
-    # WebGL2 without a GPU: ANGLE on SwiftShader (the state-clip player, test_fidelity.py).
-    "--enable-unsafe-swiftshader",
-    "--use-angle=swiftshader",
-    "--enable-webgl",
-    "--ignore-gpu-blocklist",
+    "--autoplay-policy=no-user-gesture-required",  # the MP4 studies' <video> clips
 ]
 
 
 def chromium_path() -> str | None:
-    for candidate in (
-        "/usr/bin/chromium",
-        shutil.which("chromium"),
-        shutil.which("chromium-browser"),
-    ):
-        if candidate and Path(candidate).exists():
-            return candidate
-    return None
+    return find_chromium()
 
 
 class ServerProcess:

@@ -17,7 +17,6 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
-from urllib.parse import urlsplit
 
 import mujoco
 import numpy as np
@@ -29,6 +28,7 @@ from core.clips.feedback import film_planner_step
 from core.clips.filming import PreferenceCamera
 from core.clips.preference import run_preference_clip
 from core.envs import CONTACT_MIN_FORCE
+from core.experiments.chromium import route_bytes
 from core.planner.abstract_env import AbstractEnv, AbstractEnvConfig
 from core.planner.grid import Move
 from core.policy.controller import ExpertController
@@ -145,16 +145,7 @@ def route_fixtures(page: Any, cases: list[Case]) -> None:
         bodies[f"{FIXTURES}/manifest-{task}.json"] = (task_manifest(task)[1], "application/json")
     for c in cases:
         bodies[f"{FIXTURES}/clip-{c.name}.bin"] = (c.clip, "application/octet-stream")
-
-    def handle(route: Any) -> None:
-        hit = bodies.get(urlsplit(route.request.url).path)
-        if hit is None:
-            route.fulfill(status=404, body="no such fixture")
-        else:
-            route.fulfill(status=200, body=hit[0], content_type=hit[1])
-
-    # Match on the path: the viewer's own URL names the fixtures in its query.
-    page.route(lambda url: urlsplit(url).path.startswith(FIXTURES + "/"), handle)
+    route_bytes(page, FIXTURES, bodies)
 
 
 def viewer_url(server: ServerProcess, case: Case, mode: str) -> str:
