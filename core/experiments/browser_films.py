@@ -27,6 +27,7 @@ import tempfile
 import threading
 import zlib
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack, contextmanager
 from importlib import resources
 from pathlib import Path
@@ -187,7 +188,11 @@ _LOAD = """async ([manifestUrl, clipUrl]) => {
 
 class BrowserPage:
     """Headless Chromium showing the viewer page, fed from a loopback file server; `draw`
-    returns the frames the page draws of a state clip. Use as a context manager."""
+    returns the frames the page draws of a state clip. Use as a context manager.
+
+    Playwright's sync API runs on a thread of the page's own: it refuses a thread whose
+    asyncio loop is running, as it is in a caller that drives another Playwright (the
+    browser tests' session browser, in the same test process)."""
 
     def __init__(self, size: tuple[int, int] = SIZE, chromium: str | None = None) -> None:
         self.width, self.height = size
@@ -198,12 +203,13 @@ class BrowserPage:
         self._errors: list[str] = []
         self._n = 0
         self.clips_drawn = 0
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="browser-page")
 
     def __enter__(self) -> BrowserPage:
         try:
-            self._open()
+            self._thread.submit(self._open).result()
         except BaseException:
-            self._stack.close()
+            self._close()
             raise
         return self
 
@@ -213,7 +219,13 @@ class BrowserPage:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        self._stack.close()
+        self._close()
+
+    def _close(self) -> None:
+        try:
+            self._thread.submit(self._stack.close).result()
+        finally:
+            self._thread.shutdown()
 
     def _open(self) -> None:
         try:
@@ -275,6 +287,9 @@ class BrowserPage:
 
     def draw(self, data: bytes, fps: int) -> list[Frame]:
         """The page's frames of state clip `data` at `fps`, as (H, W, 3) uint8 RGB."""
+        return self._thread.submit(self._draw, data, fps).result()
+
+    def _draw(self, data: bytes, fps: int) -> list[Frame]:
         manifest, clip = self._serve(data)
         n = int(decode_state_clip(data).header["frames"])
         if self.clips_drawn % RELOAD_EVERY == 0:
