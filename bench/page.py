@@ -14,21 +14,12 @@ from __future__ import annotations
 import argparse
 import functools
 import os
-import socket
 import statistics
-import subprocess
-import sys
-import tempfile
-import time
-from collections.abc import Iterator
-from contextlib import contextmanager
-from pathlib import Path
 from typing import Any
-
-import httpx
 
 from core.experiments.chromium import CHROMIUM_FLAGS, find_chromium, route_bytes
 from core.types import Task
+from tests.support.harness import serve_subprocess
 
 FIXTURES = "/api/v1/bench-fixtures"
 WIDTH, HEIGHT = 640, 480
@@ -61,58 +52,6 @@ def record_clip(task: Task) -> bytes:
         phi = float(vals[len(vals) // 2])
         run_preference_clip(env, ExpertController(), phi, phi, 3, on_tick=PreferenceCamera(rec, w))
         return w.finish().data
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
-@contextmanager
-def serve() -> Iterator[str]:
-    """A `coachlab serve` on a free loopback port with a throwaway data root; its URL."""
-    with tempfile.TemporaryDirectory(prefix="coachlab-bench-page-") as tmp:
-        root = Path(tmp)
-        (root / "data").mkdir()
-        port = _free_port()
-        env = {
-            **os.environ,
-            "COACHLAB_ENVIRONMENT": "test",
-            "COACHLAB_RESEARCHER_TOKEN": TOKEN,
-            "COACHLAB_DATA_DIR": str(root / "data"),
-            "COACHLAB_DATABASE_URL": f"sqlite:///{root / 'data' / 'coachlab.db'}",
-            "COACHLAB_MODELS_DIR": str(root / "models"),
-            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
-        }
-        argv = [sys.executable, "-m", "coachlab.cli", "serve", "--host", "127.0.0.1"]
-        argv += ["--port", str(port), "--no-pretrain"]
-        log_path = root / "serve.log"
-        with log_path.open("wb") as log:
-            proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
-        url = f"http://127.0.0.1:{port}"
-        try:
-            deadline = time.monotonic() + 90
-            while True:
-                if proc.poll() is not None:
-                    raise RuntimeError(f"coachlab serve exited:\n{log_path.read_text()}")
-                try:
-                    if httpx.get(f"{url}/api/v1/health", timeout=1.0).status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    pass
-                if time.monotonic() > deadline:
-                    raise RuntimeError(f"coachlab serve did not start:\n{log_path.read_text()}")
-                time.sleep(0.2)
-            yield url
-        finally:
-            proc.terminate()
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
 
 
 def chromium_executable(given: str | None) -> str:
@@ -148,7 +87,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     per_task: dict[str, Any] = {}
     samples: list[float] = []
     chromium = chromium_executable(args.chromium)
-    with serve() as base, sync_playwright() as p:
+    # The page and three.js from a real `coachlab serve` (the harness `bench api` uses too).
+    with serve_subprocess(token=TOKEN) as srv, sync_playwright() as p:
+        base = srv.url
         browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS)
         try:
             version = browser.version
