@@ -189,12 +189,13 @@ PROBE_SQL = "UPDATE alembic_version SET version_num = version_num"
 """The health probe's write: the one alembic_version row set to itself, then rolled back."""
 
 
-def write_probe(factory: sessionmaker[Session]) -> str | None:
-    """None if the store accepts a write now, else the name of the error it refused one
-    with. Nothing changes: the probe rolls back. On SQLite it takes the writer lock (BEGIN
-    IMMEDIATE) and writes a page, so a read-only file, directory, mount or connection
-    (`mode=ro`, `query_only`) fails it; on PostgreSQL a read-only transaction or a
-    standby does. Cheap: no fsync, one row lock held for a moment."""
+def write_refusal(factory: sessionmaker[Session]) -> BaseException | None:
+    """None if the store accepts a write now, else the error it refused one with (the
+    driver's, where there is one). Nothing changes: the probe rolls back. On SQLite it
+    takes the writer lock (BEGIN IMMEDIATE) and writes a page, so a read-only file,
+    directory, mount or connection (`mode=ro`, `query_only`) fails it; on PostgreSQL a
+    read-only transaction or a standby does. Cheap: no fsync, one row lock held for a
+    moment."""
     try:
         with factory() as db:
             try:
@@ -203,9 +204,15 @@ def write_probe(factory: sessionmaker[Session]) -> str | None:
                 db.rollback()
     except SQLAlchemyError as exc:
         log.warning("store write probe failed: %s", exc)
-        cause = exc.orig if isinstance(exc, DBAPIError) and exc.orig is not None else exc
-        return type(cause).__name__
+        return exc.orig if isinstance(exc, DBAPIError) and exc.orig is not None else exc
     return None
+
+
+def write_probe(factory: sessionmaker[Session]) -> str | None:
+    """None if the store accepts a write now, else the name of the error it refused one
+    with (`write_refusal`)."""
+    cause = write_refusal(factory)
+    return None if cause is None else type(cause).__name__
 
 
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:

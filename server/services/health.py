@@ -33,12 +33,11 @@ import time
 import weakref
 from typing import Any
 
-from sqlalchemy import Engine, event, text
+from sqlalchemy import Engine, event
 from sqlalchemy.engine import ExceptionContext
-from sqlalchemy.exc import DBAPIError, SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
-from server.db import PROBE_SQL
+from server.db import write_refusal
 
 log = logging.getLogger("coachlab.health")
 
@@ -168,20 +167,14 @@ def _write_went_through(
 
 
 def _probe(factory: sessionmaker[Session]) -> str | None:
-    """The rolled-back write of `server.db.write_probe`, saying why it was refused: the
+    """The rolled-back write of `server.db.write_refusal`, saying why it was refused: the
     error's name (what the logs show) and, where the storage refused, in words."""
-    try:
-        with factory() as db:
-            try:
-                db.execute(text(PROBE_SQL))
-            finally:
-                db.rollback()
-    except SQLAlchemyError as exc:
-        cause = exc.orig if isinstance(exc, DBAPIError) and exc.orig is not None else exc
-        what = storage_refusal(cause)
-        name = type(cause).__name__
-        return f"{name}: the database storage is {what}" if what else name
-    return None
+    cause = write_refusal(factory)
+    if cause is None:
+        return None
+    what = storage_refusal(cause)
+    name = type(cause).__name__
+    return f"{name}: the database storage is {what}" if what else name
 
 
 def store_refusal(factory: sessionmaker[Session]) -> str | None:
