@@ -306,9 +306,16 @@ def _decor() -> dict[str, Any]:
 
 
 @functools.cache
+def reference_scene(task: str) -> Scene:
+    """`task`'s scene as compiled, before any world sets its φ or markers: what the
+    manifest describes. One per process and task; never stepped."""
+    return Scene(task)  # type: ignore[arg-type]
+
+
+@functools.cache
 def task_manifest(task: str) -> tuple[str, bytes]:
     """(digest, canonical JSON bytes) of `task`'s manifest, built once per process."""
-    body = scene_manifest(Scene(task))  # type: ignore[arg-type]
+    body = scene_manifest(reference_scene(task))
     data = canonical_json(body)
     return hashlib.sha256(data).hexdigest(), data
 

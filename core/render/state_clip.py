@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from core.render.camera import DEFAULT_CAMERA, CameraLike
 from core.render.decor import GridDecor
-from core.render.manifest import manifest_digest, weld_roots
+from core.render.manifest import manifest_digest, reference_scene, weld_roots
 from core.sim.scene import Scene
 from core.tasks import task_spec
 
@@ -94,7 +94,7 @@ class StateClip:
 @functools.cache
 def _reference_positions(task: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The compiled model's geom and site positions, which the manifest describes."""
-    m = Scene(task).model  # type: ignore[arg-type]
+    m = reference_scene(task).model
     return m.geom_pos.copy(), m.site_pos.copy()
 
 
@@ -290,7 +290,7 @@ def encode_state_clip(frames: list[StateFrame], fps: int) -> bytes:
 
 @functools.cache
 def _manifest_roots(task: str) -> list[int]:
-    return weld_roots(Scene(task).model)  # type: ignore[arg-type]
+    return weld_roots(reference_scene(task).model)
 
 
 @dataclass(frozen=True)
